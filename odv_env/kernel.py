@@ -1,0 +1,290 @@
+"""The vehicle's equations: one numba kernel that advances the closed loop by whole control periods.
+
+Everything physical and every controller lives here, once: the wheel movement routine (inverse
+kinematics, shortest-turn steering, desaturation), the wheel PID loops, the slip-force rigid-body
+dynamics and the paper's outer PI loop with its feedforward summing point (Fig. 4). The whole-pass
+simulator, the batched simulator and the step-by-step interface all call `advance`, so stepping
+through a pass gives bit-for-bit the numbers of the whole pass.
+
+Timeline of control period k (t_k = k * dt):
+  1. measure the pose: true pose + noise[k];
+  2. error e_k = r_k - y_k (orientation wrapped to (-pi, pi]);
+  3. PI: I_k = I_{k-1} + e_k * dt, u_fb_k = kp * e_k + ki * I_k (per axis); with anti-windup, the
+     period's integration is undone when step 5 had to desaturate the wheels;
+  4. command v_k = u_fb_k + u_ff_k (+ r_dot_k with the computed-torque feedforward), inertial frame;
+  5. rotate to the body frame with the measured orientation, then the wheel movement routine gives
+     every wheel's steering angle and rim speed set-point;
+  6. `substeps` physics sub-steps (semi-implicit Euler) with the wheel PID loops at that rate.
+Row k of every output holds the signals of period k (the true pose at t_k, before step 6).
+
+Parameters travel as one flat float64 vector (indices `P_*`), built by `pack_params`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from .params import SimConfig
+
+# Indices into the flat parameter vector.
+P_DT = 0
+P_SUBSTEPS = 1
+P_MASS = 2
+P_INERTIA = 3
+P_FRICTION_FORCE_MAX = 4
+P_SLIP_STIFFNESS = 5
+P_DRIVE_MASS = 6
+P_DRIVE_FORCE_MAX = 7
+P_ROLLING_DAMPING = 8
+P_WHEEL_SPEED_MAX = 9
+P_STEER_INERTIA = 10
+P_STEER_DAMPING = 11
+P_STEER_TORQUE_MAX = 12
+P_STEER_RATE_MAX = 13
+P_STEER_KP = 14
+P_STEER_KI = 15
+P_STEER_KD = 16
+P_DRIVE_KP = 17
+P_DRIVE_KI = 18
+P_DRIVE_KD = 19
+P_COSINE_SCALING = 20
+P_ZERO_SPEED = 21
+P_OUTER_KP = 22  # three entries: x, y, theta
+P_OUTER_KI = 25  # three entries
+P_COMPUTED_TORQUE_FF = 28
+P_ANTI_WINDUP = 29
+N_PARAMS = 30
+
+# Columns of the per-wheel state.
+W_ANGLE = 0
+W_ANGLE_RATE = 1
+W_SPEED = 2
+W_STEER_INTEGRAL = 3
+W_DRIVE_INTEGRAL = 4
+W_ANGLE_REF = 5
+W_SPEED_REF = 6
+W_SPEED_PREV = 7
+N_WHEEL_STATE = 8
+
+# Entries of the chassis state: inertial pose and inertial velocity.
+B_X, B_Y, B_THETA, B_VX, B_VY, B_OMEGA = range(6)
+N_BODY_STATE = 6
+
+
+def pack_params(config: SimConfig, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Flatten a `SimConfig` into the kernel's parameter vector and wheel-position array."""
+    v, w, o = config.vehicle, config.wheels, config.outer
+    p = np.zeros(N_PARAMS)
+    p[P_DT] = dt
+    p[P_SUBSTEPS] = config.substeps
+    p[P_MASS] = v.mass_kg
+    p[P_INERTIA] = v.yaw_inertia_kg_m2
+    # Static load shared evenly by the wheels; each wheel's force saturates on its friction circle.
+    p[P_FRICTION_FORCE_MAX] = v.friction_coefficient * v.mass_kg * v.gravity_m_s2 / v.n_wheels
+    p[P_SLIP_STIFFNESS] = v.slip_stiffness_n_per_m_s
+    p[P_DRIVE_MASS] = v.drive_mass_kg
+    p[P_DRIVE_FORCE_MAX] = v.drive_force_max_n
+    p[P_ROLLING_DAMPING] = v.rolling_damping_n_per_m_s
+    p[P_WHEEL_SPEED_MAX] = v.wheel_speed_max_m_s
+    p[P_STEER_INERTIA] = v.steer_inertia_kg_m2
+    p[P_STEER_DAMPING] = v.steer_damping_n_m_s
+    p[P_STEER_TORQUE_MAX] = v.steer_torque_max_n_m
+    p[P_STEER_RATE_MAX] = v.steer_rate_max_rad_s
+    p[P_STEER_KP] = w.steer_kp_n_m_per_rad
+    p[P_STEER_KI] = w.steer_ki_n_m_per_rad_s
+    p[P_STEER_KD] = w.steer_kd_n_m_s_per_rad
+    p[P_DRIVE_KP] = w.drive_kp_n_per_m_s
+    p[P_DRIVE_KI] = w.drive_ki_n_per_m
+    p[P_DRIVE_KD] = w.drive_kd_n_s2_per_m
+    p[P_COSINE_SCALING] = 1.0 if w.cosine_scaling else 0.0
+    p[P_ZERO_SPEED] = w.zero_speed_m_s
+    p[P_OUTER_KP:P_OUTER_KP + 3] = o.kp_per_s
+    p[P_OUTER_KI:P_OUTER_KI + 3] = o.ki_per_s2
+    p[P_COMPUTED_TORQUE_FF] = 1.0 if o.computed_torque_ff else 0.0
+    p[P_ANTI_WINDUP] = 1.0 if o.anti_windup else 0.0
+    return p, np.asarray(v.wheel_positions_m, dtype=np.float64)
+
+
+@njit(cache=True)
+def wrap_angle(a: float) -> float:
+    """Wrap an angle to (-pi, pi]."""
+    return a - 2.0 * math.pi * math.ceil((a - math.pi) / (2.0 * math.pi))
+
+
+@njit(cache=True)
+def wheel_movement(vbx, vby, omega, wheel_pos, speed_max, zero_speed, angle_ref, speed_ref):
+    """Body twist -> each wheel's steering angle and rim speed set-point (in place).
+
+    Inverse kinematics of a rigid body: wheel i at (a_i, b_i) must move at (vbx - omega*b_i,
+    vby + omega*a_i). If any wheel would exceed `speed_max`, the whole twist is scaled down (every
+    wheel by the same factor), so the direction of motion is kept. The steering target is the
+    equivalent angle nearest the previous one: past 90 degrees the wheel flips by 180 degrees and
+    reverses its speed (shortest turn). Below `zero_speed` a wheel keeps its previous angle.
+    `angle_ref` holds the previous angles on entry.
+    Returns the desaturation factor (1.0 when no wheel saturates).
+    """
+    n = wheel_pos.shape[0]
+    largest = 0.0
+    for i in range(n):
+        wx = vbx - omega * wheel_pos[i, 1]
+        wy = vby + omega * wheel_pos[i, 0]
+        largest = max(largest, math.hypot(wx, wy))
+    scale = 1.0
+    if largest > speed_max:
+        scale = speed_max / largest
+    for i in range(n):
+        wx = scale * (vbx - omega * wheel_pos[i, 1])
+        wy = scale * (vby + omega * wheel_pos[i, 0])
+        speed = math.hypot(wx, wy)
+        if speed < zero_speed:
+            speed_ref[i] = 0.0
+            continue
+        turn = wrap_angle(math.atan2(wy, wx) - angle_ref[i])
+        if turn > 0.5 * math.pi:
+            turn -= math.pi
+            speed = -speed
+        elif turn < -0.5 * math.pi:
+            turn += math.pi
+            speed = -speed
+        angle_ref[i] += turn
+        speed_ref[i] = speed
+    return scale
+
+
+@njit(cache=True)
+def _physics_substep(h, p, wheel_pos, body, wheel):
+    """Wheel PID loops, slip forces and rigid-body motion over one sub-step of length h."""
+    c = math.cos(body[B_THETA])
+    s = math.sin(body[B_THETA])
+    # Chassis velocity in the body frame (the "pseudo-Euler" rotation).
+    vbx = c * body[B_VX] + s * body[B_VY]
+    vby = -s * body[B_VX] + c * body[B_VY]
+    omega = body[B_OMEGA]
+    fx_body = 0.0
+    fy_body = 0.0
+    torque = 0.0
+    force_cap = p[P_FRICTION_FORCE_MAX]
+    for i in range(wheel_pos.shape[0]):
+        a = wheel_pos[i, 0]
+        b = wheel_pos[i, 1]
+        angle = wheel[i, W_ANGLE]
+        ca = math.cos(angle)
+        sa = math.sin(angle)
+        speed = wheel[i, W_SPEED]
+
+        # Steering PID (derivative on the measured rate, so set-point steps give no kick).
+        steer_err = wheel[i, W_ANGLE_REF] - angle
+        steer_torque = (p[P_STEER_KP] * steer_err + p[P_STEER_KI] * wheel[i, W_STEER_INTEGRAL]
+                        - p[P_STEER_KD] * wheel[i, W_ANGLE_RATE])
+        if abs(steer_torque) < p[P_STEER_TORQUE_MAX]:
+            wheel[i, W_STEER_INTEGRAL] += steer_err * h  # conditional integration: no wind-up
+        else:
+            steer_torque = math.copysign(p[P_STEER_TORQUE_MAX], steer_torque)
+
+        # Drive PID on rim speed; the set-point is scaled by cos(steering error) when enabled.
+        speed_cmd = wheel[i, W_SPEED_REF]
+        if p[P_COSINE_SCALING] > 0.0:
+            speed_cmd *= max(math.cos(steer_err), 0.0)
+        drive_err = speed_cmd - speed
+        accel = (speed - wheel[i, W_SPEED_PREV]) / h
+        drive_force = (p[P_DRIVE_KP] * drive_err + p[P_DRIVE_KI] * wheel[i, W_DRIVE_INTEGRAL]
+                       - p[P_DRIVE_KD] * accel)
+        if abs(drive_force) < p[P_DRIVE_FORCE_MAX]:
+            wheel[i, W_DRIVE_INTEGRAL] += drive_err * h
+        else:
+            drive_force = math.copysign(p[P_DRIVE_FORCE_MAX], drive_force)
+
+        # Slip between the wheel's rim velocity and its contact point's velocity, friction-limited.
+        slip_x = speed * ca - (vbx - omega * b)
+        slip_y = speed * sa - (vby + omega * a)
+        gx = p[P_SLIP_STIFFNESS] * slip_x
+        gy = p[P_SLIP_STIFFNESS] * slip_y
+        g = math.hypot(gx, gy)
+        if g > force_cap:
+            gx *= force_cap / g
+            gy *= force_cap / g
+        fx_body += gx
+        fy_body += gy
+        torque += a * gy - b * gx
+
+        # Wheel states: semi-implicit Euler (rates first, then angles).
+        rolling_reaction = gx * ca + gy * sa
+        wheel[i, W_SPEED_PREV] = speed
+        wheel[i, W_SPEED] = speed + h * (drive_force - rolling_reaction
+                                         - p[P_ROLLING_DAMPING] * speed) / p[P_DRIVE_MASS]
+        rate = wheel[i, W_ANGLE_RATE] + h * (steer_torque - p[P_STEER_DAMPING] * wheel[i, W_ANGLE_RATE]) \
+            / p[P_STEER_INERTIA]
+        rate_max = p[P_STEER_RATE_MAX]
+        rate = min(max(rate, -rate_max), rate_max)
+        wheel[i, W_ANGLE_RATE] = rate
+        wheel[i, W_ANGLE] = angle + h * rate
+
+    # Rigid body: forces back to the inertial frame.
+    body[B_VX] += h * (c * fx_body - s * fy_body) / p[P_MASS]
+    body[B_VY] += h * (s * fx_body + c * fy_body) / p[P_MASS]
+    body[B_OMEGA] += h * torque / p[P_INERTIA]
+    body[B_X] += h * body[B_VX]
+    body[B_Y] += h * body[B_VY]
+    body[B_THETA] += h * body[B_OMEGA]
+
+
+@njit(cache=True)
+def advance(k0, k1, ref_pose, ref_vel, u_ff, noise, p, wheel_pos, body, wheel, pi_integral,
+            out_true, out_meas, out_error, out_u_fb, out_command, out_angle, out_speed):
+    """Run control periods k0 .. k1-1 of a pass, updating the state arrays in place.
+
+    ref_pose, ref_vel, u_ff, noise: (n, 3) inputs; body (6,), wheel (n_wheels, 8), pi_integral (3,):
+    the state, carried between calls; out_*: (n, 3) or (n, n_wheels) outputs, row k written at period k.
+    """
+    dt = p[P_DT]
+    substeps = int(p[P_SUBSTEPS])
+    h = dt / substeps
+    n_wheels = wheel_pos.shape[0]
+    angle_ref = np.empty(n_wheels)
+    speed_ref = np.empty(n_wheels)
+    error = np.empty(3)
+    command = np.empty(3)
+    for k in range(k0, k1):
+        for j in range(3):
+            out_true[k, j] = body[j]
+            out_meas[k, j] = body[j] + noise[k, j]
+            error[j] = ref_pose[k, j] - out_meas[k, j]
+        error[2] = wrap_angle(error[2])
+        for j in range(3):
+            pi_integral[j] += error[j] * dt
+            u_fb = p[P_OUTER_KP + j] * error[j] + p[P_OUTER_KI + j] * pi_integral[j]
+            out_error[k, j] = error[j]
+            out_u_fb[k, j] = u_fb
+            command[j] = u_fb + u_ff[k, j] + p[P_COMPUTED_TORQUE_FF] * ref_vel[k, j]
+            out_command[k, j] = command[j]
+        # Inertial command -> body frame with the measured orientation.
+        c = math.cos(out_meas[k, 2])
+        s = math.sin(out_meas[k, 2])
+        for i in range(n_wheels):
+            angle_ref[i] = wheel[i, W_ANGLE_REF]
+        scale = wheel_movement(c * command[0] + s * command[1], -s * command[0] + c * command[1], command[2],
+                       wheel_pos, p[P_WHEEL_SPEED_MAX], p[P_ZERO_SPEED], angle_ref, speed_ref)
+        if scale < 1.0 and p[P_ANTI_WINDUP] > 0.0:
+            for j in range(3):  # the wheels cannot follow: do not keep this period's integration
+                pi_integral[j] -= error[j] * dt
+        for i in range(n_wheels):
+            wheel[i, W_ANGLE_REF] = angle_ref[i]
+            wheel[i, W_SPEED_REF] = speed_ref[i]
+            out_angle[k, i] = wheel[i, W_ANGLE]
+            out_speed[k, i] = wheel[i, W_SPEED]
+        for _ in range(substeps):
+            _physics_substep(h, p, wheel_pos, body, wheel)
+
+
+@njit(cache=True, parallel=True)
+def advance_batch(ref_pose, ref_vel, u_ff, noise, p, wheel_pos, body, wheel, pi_integral,
+                  out_true, out_meas, out_error, out_u_fb, out_command, out_angle, out_speed):
+    """Whole passes for a batch (leading axis b on every array but the reference), in parallel."""
+    n = ref_pose.shape[0]
+    for b in prange(u_ff.shape[0]):
+        advance(0, n, ref_pose, ref_vel, u_ff[b], noise[b], p[b], wheel_pos[b], body[b], wheel[b],
+                pi_integral[b], out_true[b], out_meas[b], out_error[b], out_u_fb[b], out_command[b],
+                out_angle[b], out_speed[b])

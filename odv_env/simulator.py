@@ -1,0 +1,212 @@
+"""Running passes of the vehicle along a trajectory: whole pass, batch of passes, or step by step.
+
+All three drive the one kernel in `odv_env.kernel`; they differ only in how many control periods
+each kernel call covers. A pass starts at rest on the trajectory's first pose with the wheels
+pointing forward and the PI integrators empty. Sensor noise is drawn from `numpy.random.default_rng(seed)`
+before the pass, so the same seed gives the same numbers whatever the interface.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, Sequence
+
+import numpy as np
+
+from . import kernel
+from .params import SimConfig
+
+
+class TrajectoryLike(Protocol):
+    """What a pass needs of a reference: sample times, pose (m, m, rad) and velocity, each (n, 3)."""
+
+    t: np.ndarray
+    pose: np.ndarray
+    velocity: np.ndarray
+
+
+@dataclass(frozen=True)
+class PassResult:
+    """Signals of one pass, row k at t[k]. Orientation in radians; `error` is what an operator sees.
+
+    error = reference - measured pose (orientation wrapped); true_error = reference - true pose;
+    u_fb = the PI output (the signal the ILC learns from); command = u_fb + u_ff (+ reference
+    velocity with the computed-torque feedforward), inertial (m/s, m/s, rad/s);
+    wheel_angle (rad) and wheel_speed (m/s at the rim): (n, n_wheels).
+    """
+
+    t: np.ndarray
+    reference: np.ndarray
+    pose: np.ndarray
+    true_pose: np.ndarray
+    error: np.ndarray
+    u_fb: np.ndarray
+    u_ff: np.ndarray
+    command: np.ndarray
+    wheel_angle: np.ndarray
+    wheel_speed: np.ndarray
+
+    @property
+    def true_error(self) -> np.ndarray:
+        e = self.reference - self.true_pose
+        e[:, 2] = np.angle(np.exp(1j * e[:, 2]))
+        return e
+
+    def sigma(self) -> dict[str, float]:
+        """Table 1's figure: the standard deviation of each error over the pass (theta in degrees)."""
+        s = self.error.std(axis=0)
+        return {"x": float(s[0]), "y": float(s[1]), "theta_deg": float(np.degrees(s[2]))}
+
+
+def _check_inputs(trajectory: TrajectoryLike, u_ff: np.ndarray | None, leading: tuple[int, ...] = ()) -> np.ndarray:
+    ref = np.asarray(trajectory.pose, dtype=np.float64)
+    if ref.ndim != 2 or ref.shape[1] != 3 or ref.shape[0] < 2:
+        raise ValueError(f"trajectory.pose must have shape (n >= 2, 3), got {ref.shape}")
+    shape = leading + ref.shape
+    if u_ff is None:
+        return np.zeros(shape)
+    u = np.asarray(u_ff, dtype=np.float64)
+    if u.shape != shape:
+        raise ValueError(f"u_ff must have shape {shape} (samples of the trajectory x (x, y, theta)), got {u.shape}")
+    if not np.all(np.isfinite(u)):
+        bad = np.argwhere(~np.isfinite(u))[0]
+        raise ValueError(f"u_ff must be finite; first non-finite value at index {tuple(int(i) for i in bad)}")
+    return np.ascontiguousarray(u)
+
+
+def _noise(config: SimConfig, n: int, seed: int | None) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    s = config.sensor
+    return rng.standard_normal((n, 3)) * np.array([s.position_noise_m, s.position_noise_m, s.orientation_noise_rad])
+
+
+def _dt(trajectory: TrajectoryLike) -> float:
+    t = np.asarray(trajectory.t, dtype=np.float64)
+    steps = np.diff(t)
+    dt = float(steps[0])
+    if not (dt > 0 and np.allclose(steps, dt, rtol=1e-9, atol=1e-12)):
+        raise ValueError("trajectory.t must be evenly spaced and increasing")
+    return dt
+
+
+class PassStepper:
+    """Step through one pass period by period, over the same kernel as `simulate_pass`.
+
+    `step(u_ff_k)` runs control period k with feedforward u_ff_k (3,) and returns the row of the
+    pass that period produced; `result()` gives the `PassResult` so far. The per-step environment
+    uses this; `simulate_pass` is the same thing in a single kernel call.
+    """
+
+    def __init__(self, trajectory: TrajectoryLike, config: SimConfig | None = None, seed: int | None = 0) -> None:
+        self.config = config or SimConfig()
+        self.trajectory = trajectory
+        self.reference = np.ascontiguousarray(trajectory.pose, dtype=np.float64)
+        self.reference_velocity = np.ascontiguousarray(trajectory.velocity, dtype=np.float64)
+        _check_inputs(trajectory, None)
+        n = self.reference.shape[0]
+        self.params, self.wheel_pos = kernel.pack_params(self.config, _dt(trajectory))
+        self.noise = _noise(self.config, n, seed)
+        nw = self.wheel_pos.shape[0]
+        self.body = np.zeros(kernel.N_BODY_STATE)
+        self.body[:3] = self.reference[0]
+        self.wheel = np.zeros((nw, kernel.N_WHEEL_STATE))
+        self.pi_integral = np.zeros(3)
+        self.u_ff = np.zeros((n, 3))
+        self._out = {name: np.zeros((n, 3)) for name in ("true_pose", "pose", "error", "u_fb", "command")}
+        self._out["wheel_angle"] = np.zeros((n, nw))
+        self._out["wheel_speed"] = np.zeros((n, nw))
+        self.k = 0
+
+    @property
+    def n(self) -> int:
+        return self.reference.shape[0]
+
+    @property
+    def done(self) -> bool:
+        return self.k >= self.n
+
+    def run(self, u_ff: np.ndarray, k_end: int | None = None) -> None:
+        """Run periods k .. k_end-1 with u_ff rows k .. k_end-1 taken from the full (n, 3) array."""
+        k_end = self.n if k_end is None else k_end
+        if not self.k <= k_end <= self.n:
+            raise ValueError(f"k_end must be in [{self.k}, {self.n}], got {k_end}")
+        self.u_ff[self.k:k_end] = u_ff[self.k:k_end]
+        o = self._out
+        kernel.advance(self.k, k_end, self.reference, self.reference_velocity, self.u_ff, self.noise,
+                       self.params, self.wheel_pos, self.body, self.wheel, self.pi_integral,
+                       o["true_pose"], o["pose"], o["error"], o["u_fb"], o["command"],
+                       o["wheel_angle"], o["wheel_speed"])
+        self.k = k_end
+
+    def step(self, u_ff_k: Sequence[float] | np.ndarray) -> dict[str, np.ndarray]:
+        """Run one control period with feedforward u_ff_k; return that period's signals."""
+        if self.done:
+            raise RuntimeError("the pass is over: make a new PassStepper")
+        u = np.asarray(u_ff_k, dtype=np.float64)
+        if u.shape != (3,) or not np.all(np.isfinite(u)):
+            raise ValueError(f"u_ff_k must be three finite numbers, got {u_ff_k!r}")
+        self.u_ff[self.k] = u
+        k = self.k
+        self.run(self.u_ff, k + 1)
+        return {name: arr[k] for name, arr in self._out.items()}
+
+    def result(self) -> PassResult:
+        k = self.k
+        o = self._out
+        return PassResult(t=np.asarray(self.trajectory.t)[:k], reference=self.reference[:k],
+                          pose=o["pose"][:k], true_pose=o["true_pose"][:k], error=o["error"][:k],
+                          u_fb=o["u_fb"][:k], u_ff=self.u_ff[:k], command=o["command"][:k],
+                          wheel_angle=o["wheel_angle"][:k], wheel_speed=o["wheel_speed"][:k])
+
+
+def simulate_pass(trajectory: TrajectoryLike, u_ff: np.ndarray | None = None, config: SimConfig | None = None,
+                  seed: int | None = 0) -> PassResult:
+    """Run one whole pass along `trajectory` with feedforward `u_ff` (n, 3) (None: zero).
+
+    `config` holds the vehicle, its wheel loops, the outer PI loop (and whether the computed-torque
+    feedforward is on) and the sensor noise; `seed` seeds the noise.
+    """
+    u = _check_inputs(trajectory, u_ff)
+    stepper = PassStepper(trajectory, config, seed)
+    stepper.run(u)
+    return stepper.result()
+
+
+def simulate_batch(trajectory: TrajectoryLike, u_ff: np.ndarray | None = None,
+                   configs: SimConfig | Sequence[SimConfig] | None = None,
+                   seeds: Sequence[int] | None = None, batch_size: int | None = None) -> list[PassResult]:
+    """Run many passes of one trajectory at once, in parallel on all cores (numba prange).
+
+    u_ff: (b, n, 3) or None (zeros); configs: one for all, or one per pass (same wheel count);
+    seeds: one per pass (default 0 .. b-1). b is taken from whichever of these is given.
+    """
+    sizes = {len(x) for x in (u_ff, seeds) if x is not None}
+    if configs is not None and not isinstance(configs, SimConfig):
+        sizes.add(len(configs))
+    if batch_size is not None:
+        sizes.add(batch_size)
+    if len(sizes) != 1:
+        raise ValueError(f"batch size is ambiguous or missing: u_ff, configs, seeds and batch_size give {sorted(sizes)}")
+    (b,) = sizes
+    u = _check_inputs(trajectory, u_ff, (b,))
+    if configs is None or isinstance(configs, SimConfig):
+        configs = [configs or SimConfig()] * b
+    seeds = list(range(b)) if seeds is None else list(seeds)
+    steppers = [PassStepper(trajectory, c, s) for c, s in zip(configs, seeds)]
+    if len({st.wheel_pos.shape for st in steppers}) != 1:
+        raise ValueError("all configs in a batch must have the same number of wheels")
+
+    def stack(get):
+        return np.ascontiguousarray(np.stack([get(st) for st in steppers]))
+
+    first = steppers[0]
+    states = [stack(lambda st: st.params), stack(lambda st: st.wheel_pos), stack(lambda st: st.body),
+              stack(lambda st: st.wheel), stack(lambda st: st.pi_integral)]
+    outs = {name: np.zeros((b,) + arr.shape) for name, arr in first._out.items()}
+    kernel.advance_batch(first.reference, first.reference_velocity, u, stack(lambda st: st.noise), *states,
+                         outs["true_pose"], outs["pose"], outs["error"], outs["u_fb"], outs["command"],
+                         outs["wheel_angle"], outs["wheel_speed"])
+    t = np.asarray(trajectory.t)
+    return [PassResult(t=t, reference=first.reference, pose=outs["pose"][i], true_pose=outs["true_pose"][i],
+                       error=outs["error"][i], u_fb=outs["u_fb"][i], u_ff=u[i], command=outs["command"][i],
+                       wheel_angle=outs["wheel_angle"][i], wheel_speed=outs["wheel_speed"][i]) for i in range(b)]
