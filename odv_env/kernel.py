@@ -67,11 +67,23 @@ W_DRIVE_INTEGRAL = 4
 W_ANGLE_REF = 5
 W_SPEED_REF = 6
 W_SPEED_PREV = 7
-N_WHEEL_STATE = 8
+W_COS_REF = 8  # cos and sin of W_ANGLE_REF
+W_SIN_REF = 9
+W_COS = 10  # cos and sin of W_ANGLE, refreshed from the angle every control period
+W_SIN = 11
+N_WHEEL_STATE = 12
 
 # Entries of the chassis state: inertial pose and inertial velocity.
 B_X, B_Y, B_THETA, B_VX, B_VY, B_OMEGA = range(6)
 N_BODY_STATE = 6
+
+
+def initial_wheel_state(n_wheels: int) -> np.ndarray:
+    """Wheels at rest pointing forward, loops empty."""
+    wheel = np.zeros((n_wheels, N_WHEEL_STATE))
+    wheel[:, W_COS_REF] = 1.0
+    wheel[:, W_COS] = 1.0
+    return wheel
 
 
 def pack_params(config: SimConfig, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -115,7 +127,7 @@ def wrap_angle(a: float) -> float:
 
 
 @njit(cache=True)
-def wheel_movement(vbx, vby, omega, wheel_pos, speed_max, zero_speed, angle_ref, speed_ref):
+def wheel_movement(vbx, vby, omega, wheel_pos, speed_max, zero_speed, angle_ref, speed_ref, cos_ref, sin_ref):
     """Body twist -> each wheel's steering angle and rim speed set-point (in place).
 
     Inverse kinematics of a rigid body: wheel i at (a_i, b_i) must move at (vbx - omega*b_i,
@@ -123,34 +135,37 @@ def wheel_movement(vbx, vby, omega, wheel_pos, speed_max, zero_speed, angle_ref,
     wheel by the same factor), so the direction of motion is kept. The steering target is the
     equivalent angle nearest the previous one: past 90 degrees the wheel flips by 180 degrees and
     reverses its speed (shortest turn). Below `zero_speed` a wheel keeps its previous angle.
-    `angle_ref` holds the previous angles on entry.
+    `angle_ref`, `cos_ref`, `sin_ref` hold the previous angle and its cosine and sine on entry.
     Returns the desaturation factor (1.0 when no wheel saturates).
     """
     n = wheel_pos.shape[0]
-    largest = 0.0
+    largest2 = 0.0
     for i in range(n):
         wx = vbx - omega * wheel_pos[i, 1]
         wy = vby + omega * wheel_pos[i, 0]
-        largest = max(largest, math.hypot(wx, wy))
+        largest2 = max(largest2, wx * wx + wy * wy)
     scale = 1.0
-    if largest > speed_max:
-        scale = speed_max / largest
+    if largest2 > speed_max * speed_max:
+        scale = speed_max / math.sqrt(largest2)
     for i in range(n):
         wx = scale * (vbx - omega * wheel_pos[i, 1])
         wy = scale * (vby + omega * wheel_pos[i, 0])
-        speed = math.hypot(wx, wy)
+        speed = math.sqrt(wx * wx + wy * wy)
         if speed < zero_speed:
             speed_ref[i] = 0.0
             continue
         turn = wrap_angle(math.atan2(wy, wx) - angle_ref[i])
+        direction = 1.0
         if turn > 0.5 * math.pi:
             turn -= math.pi
-            speed = -speed
+            direction = -1.0
         elif turn < -0.5 * math.pi:
             turn += math.pi
-            speed = -speed
+            direction = -1.0
         angle_ref[i] += turn
-        speed_ref[i] = speed
+        speed_ref[i] = direction * speed
+        cos_ref[i] = direction * wx / speed  # the flipped wheel points the other way
+        sin_ref[i] = direction * wy / speed
     return scale
 
 
@@ -171,8 +186,8 @@ def _physics_substep(h, p, wheel_pos, body, wheel):
         a = wheel_pos[i, 0]
         b = wheel_pos[i, 1]
         angle = wheel[i, W_ANGLE]
-        ca = math.cos(angle)
-        sa = math.sin(angle)
+        ca = wheel[i, W_COS]
+        sa = wheel[i, W_SIN]
         speed = wheel[i, W_SPEED]
 
         # Steering PID (derivative on the measured rate, so set-point steps give no kick).
@@ -184,10 +199,11 @@ def _physics_substep(h, p, wheel_pos, body, wheel):
         else:
             steer_torque = math.copysign(p[P_STEER_TORQUE_MAX], steer_torque)
 
-        # Drive PID on rim speed; the set-point is scaled by cos(steering error) when enabled.
+        # Drive PID on rim speed; the set-point is scaled by cos(steering error) when enabled
+        # (cos(ref - angle) from the reference's cosine and sine, computed once per period).
         speed_cmd = wheel[i, W_SPEED_REF]
         if p[P_COSINE_SCALING] > 0.0:
-            speed_cmd *= max(math.cos(steer_err), 0.0)
+            speed_cmd *= max(wheel[i, W_COS_REF] * ca + wheel[i, W_SIN_REF] * sa, 0.0)
         drive_err = speed_cmd - speed
         accel = (speed - wheel[i, W_SPEED_PREV]) / h
         drive_force = (p[P_DRIVE_KP] * drive_err + p[P_DRIVE_KI] * wheel[i, W_DRIVE_INTEGRAL]
@@ -202,10 +218,11 @@ def _physics_substep(h, p, wheel_pos, body, wheel):
         slip_y = speed * sa - (vby + omega * a)
         gx = p[P_SLIP_STIFFNESS] * slip_x
         gy = p[P_SLIP_STIFFNESS] * slip_y
-        g = math.hypot(gx, gy)
-        if g > force_cap:
-            gx *= force_cap / g
-            gy *= force_cap / g
+        g2 = gx * gx + gy * gy
+        if g2 > force_cap * force_cap:
+            shrink = force_cap / math.sqrt(g2)
+            gx *= shrink
+            gy *= shrink
         fx_body += gx
         fy_body += gy
         torque += a * gy - b * gx
@@ -221,6 +238,14 @@ def _physics_substep(h, p, wheel_pos, body, wheel):
         rate = min(max(rate, -rate_max), rate_max)
         wheel[i, W_ANGLE_RATE] = rate
         wheel[i, W_ANGLE] = angle + h * rate
+        # Rotate (cos, sin) of the angle by the sub-step's turn d (|d| <= rate_max * h, ~0.01 rad):
+        # the Taylor series below are exact to rounding there and much cheaper than cos and sin.
+        d = h * rate
+        d2 = d * d
+        cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 / 720.0))
+        sd = d * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0 - d2 / 5040.0)))
+        wheel[i, W_COS] = ca * cd - sa * sd
+        wheel[i, W_SIN] = sa * cd + ca * sd
 
     # Rigid body: forces back to the inertial frame.
     body[B_VX] += h * (c * fx_body - s * fy_body) / p[P_MASS]
@@ -236,7 +261,7 @@ def advance(k0, k1, ref_pose, ref_vel, u_ff, noise, p, wheel_pos, body, wheel, p
             out_true, out_meas, out_error, out_u_fb, out_command, out_angle, out_speed):
     """Run control periods k0 .. k1-1 of a pass, updating the state arrays in place.
 
-    ref_pose, ref_vel, u_ff, noise: (n, 3) inputs; body (6,), wheel (n_wheels, 8), pi_integral (3,):
+    ref_pose, ref_vel, u_ff, noise: (n, 3) inputs; body (6,), wheel (n_wheels, N_WHEEL_STATE), pi_integral (3,):
     the state, carried between calls; out_*: (n, 3) or (n, n_wheels) outputs, row k written at period k.
     """
     dt = p[P_DT]
@@ -245,6 +270,8 @@ def advance(k0, k1, ref_pose, ref_vel, u_ff, noise, p, wheel_pos, body, wheel, p
     n_wheels = wheel_pos.shape[0]
     angle_ref = np.empty(n_wheels)
     speed_ref = np.empty(n_wheels)
+    cos_ref = np.empty(n_wheels)
+    sin_ref = np.empty(n_wheels)
     error = np.empty(3)
     command = np.empty(3)
     for k in range(k0, k1):
@@ -265,15 +292,22 @@ def advance(k0, k1, ref_pose, ref_vel, u_ff, noise, p, wheel_pos, body, wheel, p
         s = math.sin(out_meas[k, 2])
         for i in range(n_wheels):
             angle_ref[i] = wheel[i, W_ANGLE_REF]
+            cos_ref[i] = wheel[i, W_COS_REF]
+            sin_ref[i] = wheel[i, W_SIN_REF]
         scale = wheel_movement(c * command[0] + s * command[1], -s * command[0] + c * command[1], command[2],
-                       wheel_pos, p[P_WHEEL_SPEED_MAX], p[P_ZERO_SPEED], angle_ref, speed_ref)
+                               wheel_pos, p[P_WHEEL_SPEED_MAX], p[P_ZERO_SPEED], angle_ref, speed_ref,
+                               cos_ref, sin_ref)
         if scale < 1.0 and p[P_ANTI_WINDUP] > 0.0:
             for j in range(3):  # the wheels cannot follow: do not keep this period's integration
                 pi_integral[j] -= error[j] * dt
         for i in range(n_wheels):
             wheel[i, W_ANGLE_REF] = angle_ref[i]
+            wheel[i, W_COS_REF] = cos_ref[i]
+            wheel[i, W_SIN_REF] = sin_ref[i]
             wheel[i, W_SPEED_REF] = speed_ref[i]
             out_angle[k, i] = wheel[i, W_ANGLE]
+            wheel[i, W_COS] = math.cos(wheel[i, W_ANGLE])  # no drift of the rotated pair
+            wheel[i, W_SIN] = math.sin(wheel[i, W_ANGLE])
             out_speed[k, i] = wheel[i, W_SPEED]
         for _ in range(substeps):
             _physics_substep(h, p, wheel_pos, body, wheel)

@@ -28,9 +28,10 @@ def wheel_setpoints(body_twist: Sequence[float], previous_angles: Sequence[float
     wheel_pos = np.asarray(vehicle.wheel_positions_m, dtype=np.float64)
     angles = np.zeros(len(wheel_pos)) if previous_angles is None else np.array(previous_angles, dtype=np.float64)
     speeds = np.zeros(len(wheel_pos))
+    cosines, sines = np.cos(angles), np.sin(angles)
     vx, vy, omega = (float(v) for v in body_twist)
     scale = kernel.wheel_movement(vx, vy, omega, wheel_pos, vehicle.wheel_speed_max_m_s, wheels.zero_speed_m_s,
-                                  angles, speeds)
+                                  angles, speeds, cosines, sines)
     return angles, speeds, float(scale)
 
 

@@ -109,7 +109,7 @@ class PassStepper:
         nw = self.wheel_pos.shape[0]
         self.body = np.zeros(kernel.N_BODY_STATE)
         self.body[:3] = self.reference[0]
-        self.wheel = np.zeros((nw, kernel.N_WHEEL_STATE))
+        self.wheel = kernel.initial_wheel_state(nw)
         self.pi_integral = np.zeros(3)
         self.u_ff = np.zeros((n, 3))
         self._out = {name: np.zeros((n, 3)) for name in ("true_pose", "pose", "error", "u_fb", "command")}

@@ -1,0 +1,86 @@
+"""Speed of the vehicle simulator against Gymnasium's CartPole-v1, measured in one run.
+
+Reports (best of several repeats, after a warm-up that compiles the kernel):
+  - 3001 steps of CartPole-v1 through gymnasium.make (the reference);
+  - one default Z-path pass (3001 control periods) with simulate_pass, and its ratio to the reference;
+  - batched passes per second with simulate_batch on one thread and on all threads, and their ratio.
+Usage: python benchmarks/bench_simulator.py [--repeats 7] [--batch 32] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import gymnasium as gym
+import numba
+import numpy as np
+
+import odv_env
+
+
+def best_of(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return min(times)
+
+
+def cartpole_3001_steps() -> None:
+    env = gym.make("CartPole-v1")
+    env.reset(seed=0)
+    actions = np.random.default_rng(0).integers(0, 2, 3001)
+    for a in actions:
+        _, _, terminated, truncated, _ = env.step(int(a))
+        if terminated or truncated:
+            env.reset()
+    env.close()
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--batch", type=int, default=32)
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args(argv)
+
+    trajectory = odv_env.zpath()
+    odv_env.simulate_pass(trajectory)  # compile (or load the cache)
+    odv_env.simulate_batch(trajectory, batch_size=2)
+    cartpole_3001_steps()
+
+    cartpole = best_of(cartpole_3001_steps, args.repeats)
+    one_pass = best_of(lambda: odv_env.simulate_pass(trajectory), args.repeats)
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    batch_1 = best_of(lambda: odv_env.simulate_batch(trajectory, batch_size=args.batch), max(2, args.repeats // 2))
+    numba.set_num_threads(threads)
+    batch_n = best_of(lambda: odv_env.simulate_batch(trajectory, batch_size=args.batch), max(2, args.repeats // 2))
+    report = {
+        "cpu_count": os.cpu_count(),
+        "numba_threads": threads,
+        "cartpole_3001_steps_s": cartpole,
+        "zpath_pass_s": one_pass,
+        "pass_over_cartpole": one_pass / cartpole,
+        "batch_size": args.batch,
+        "batch_passes_per_s_1_thread": args.batch / batch_1,
+        f"batch_passes_per_s_{threads}_threads": args.batch / batch_n,
+        "batch_speedup": batch_1 / batch_n,
+    }
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        print(f"CartPole-v1, 3001 steps:        {1e3 * cartpole:8.2f} ms (reference)")
+        print(f"Z-path pass (3001 periods):     {1e3 * one_pass:8.2f} ms = {one_pass / cartpole:.3f} x reference (goal <= 0.15)")
+        print(f"batched passes, 1 thread:       {args.batch / batch_1:8.1f} passes/s")
+        print(f"batched passes, {threads} threads:      {args.batch / batch_n:8.1f} passes/s = {batch_1 / batch_n:.2f} x (goal >= 1.8)")
+    return report
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
