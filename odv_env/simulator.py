@@ -74,7 +74,7 @@ def _check_inputs(trajectory: TrajectoryLike, u_ff: np.ndarray | None, leading: 
     return np.ascontiguousarray(u)
 
 
-def _noise(config: SimConfig, n: int, seed: int | None) -> np.ndarray:
+def _noise(config: SimConfig, n: int, seed: int | Sequence[int] | None) -> np.ndarray:
     rng = np.random.default_rng(seed)
     s = config.sensor
     return rng.standard_normal((n, 3)) * np.array([s.position_noise_m, s.position_noise_m, s.orientation_noise_rad])
@@ -97,7 +97,7 @@ class PassStepper:
     uses this; `simulate_pass` is the same thing in a single kernel call.
     """
 
-    def __init__(self, trajectory: TrajectoryLike, config: SimConfig | None = None, seed: int | None = 0) -> None:
+    def __init__(self, trajectory: TrajectoryLike, config: SimConfig | None = None, seed: int | Sequence[int] | None = 0) -> None:
         self.config = config or SimConfig()
         self.trajectory = trajectory
         self.reference = np.ascontiguousarray(trajectory.pose, dtype=np.float64)
@@ -160,7 +160,7 @@ class PassStepper:
 
 
 def simulate_pass(trajectory: TrajectoryLike, u_ff: np.ndarray | None = None, config: SimConfig | None = None,
-                  seed: int | None = 0) -> PassResult:
+                  seed: int | Sequence[int] | None = 0) -> PassResult:
     """Run one whole pass along `trajectory` with feedforward `u_ff` (n, 3) (None: zero).
 
     `config` holds the vehicle, its wheel loops, the outer PI loop (and whether the computed-torque
