@@ -1,0 +1,212 @@
+"""ILC update laws: each a small frozen value type with a pure ``update(u_ff, u_fb, dt)``.
+
+All laws compute the next feedforward from the last trial's feedforward ``u_ff`` and feedback
+``u_fb`` (arrays ``(n,)`` or ``(n, n_axes)``, time on axis 0) and return a new array; the inputs are
+never modified. Every parameter marked "per axis" is a scalar or a sequence of length ``n_axes``.
+
+* :class:`LSI2` -- the paper's law, eq. (1)/(4), with phase advance (Sec. 4).
+* :class:`PType` -- the plain update eq. (3) (T_L = 0) that the paper says "will not work in practice".
+* :class:`SingleIntegration` -- the same law with the single local integration H' (Remark 3.1).
+* :class:`QFilteredPType` -- the literature's standard robust law: u_ff' = Q(u_ff + γ·advance(u_fb)),
+  Q a zero-phase Butterworth low-pass.
+
+A law's ``gamma`` must be finite and >= 0: with integral action in the loop G_c(0) = 1, so a negative
+gain gives ρ(0) = 1 + |γ| > 1 in eq. (6), i.e. divergence at DC whatever T_L is.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal, Protocol, runtime_checkable
+
+import numpy as np
+import scipy.signal
+from numpy.typing import ArrayLike
+
+from ._util import as_columns, check_choice, check_dt, check_int, frozen_param, per_axis
+from .filters import EDGES, Edge, advance, boxcar_filtfilt, local_integration, lsi2
+
+__all__ = ["Law", "LSI2", "PType", "SingleIntegration", "QFilteredPType", "FILTERS"]
+
+PerAxis = float | Sequence[float]
+PerAxisInt = int | Sequence[int]
+FilterKind = Literal["eq4", "filtfilt"]
+FILTERS: tuple[str, ...] = ("eq4", "filtfilt")
+
+
+@runtime_checkable
+class Law(Protocol):
+    """Anything with a pure ``update(u_ff, u_fb, dt) -> next u_ff``."""
+
+    def update(self, u_ff: ArrayLike, u_fb: ArrayLike, dt: float = 0.01) -> np.ndarray: ...
+
+
+def _set(obj: object, name: str, value: object) -> None:
+    object.__setattr__(obj, name, value)  # frozen dataclass: store the validated, hashable form
+
+
+def _samples(t_l: float, dt: float) -> int:
+    """M = T_L/T_s rounded to the nearest sample (eq. (4): T_L/T_s = M)."""
+    return int(np.rint(t_l / dt))
+
+
+def default_passes(filter: str) -> int:
+    """Eq. (4) is one pass; the paper's simulation applied ``filtfilt`` twice."""
+    return 1 if filter == "eq4" else 2
+
+
+class _AdvancedUpdate:
+    """Shared skeleton: ``out_j = post_j(u_ff_j + γ_j · advance(learn_j(u_fb_j), a_j))`` per axis.
+
+    Subclasses say what ``learn`` (the learning filter on u_fb) and ``post`` (a filter on the
+    whole new feedforward, identity by default) are. They must have ``gamma`` and ``advance``.
+    """
+
+    gamma: PerAxis
+    advance: PerAxisInt
+
+    def _learn(self, u_fb: np.ndarray, j: int, n_axes: int, dt: float) -> np.ndarray:
+        return u_fb
+
+    def _post(self, u_next: np.ndarray, j: int, n_axes: int, dt: float) -> np.ndarray:
+        return u_next
+
+    def update(self, u_ff: ArrayLike, u_fb: ArrayLike, dt: float = 0.01) -> np.ndarray:
+        """Next feedforward from this trial's ``u_ff`` and ``u_fb`` (same shape); returns a new array."""
+        dt = check_dt(dt)
+        ff, shape = as_columns(u_ff, "u_ff")
+        fb, fb_shape = as_columns(u_fb, "u_fb")
+        if fb_shape != shape:
+            raise ValueError(f"u_ff and u_fb must have the same shape, got {shape} and {fb_shape}")
+        n_axes = ff.shape[1]
+        gamma = per_axis(self.gamma, n_axes, "gamma")
+        steps = per_axis(self.advance, n_axes, "advance").astype(int)
+        out = np.empty_like(ff)
+        for j in range(n_axes):
+            learned = advance(self._learn(fb[:, j], j, n_axes, dt), int(steps[j]))
+            out[:, j] = self._post(ff[:, j] + gamma[j] * learned, j, n_axes, dt)
+        return out.reshape(shape)
+
+
+_GAMMA = dict(low=0.0)
+_T_L = dict(low=0.0)
+_ADVANCE = dict(low=0.0, integer=True)
+
+
+@dataclass(frozen=True)
+class LSI2(_AdvancedUpdate):
+    """LSI²-ILC, eq. (1)/(4): ``u_ff' = u_ff + γ · advance(LSI²(u_fb), a)``.
+
+    Parameters (per axis unless noted):
+        gamma: learning gain γ, dimensionless, >= 0.
+        t_l: half-width T_L of the local integration, seconds, >= 0; M = round(T_L/dt) samples.
+        advance: phase advance a in samples, >= 0 (the paper: 40); the update at k uses the filtered
+            feedback at k + a (the last value is held past the end).
+        filter (all axes): ``"eq4"`` -- :func:`ilc.filters.lsi2`, eq. (4), applied ``passes`` times;
+            ``"filtfilt"`` -- :func:`ilc.filters.boxcar_filtfilt` (the paper's realisation) with boxcar
+            length N = round(2·T_L/dt) + 1, which is 2M+1 when T_L is a whole number of samples
+            (one forward-backward pass of a length-2M+1 boxcar *is* eq. (4)) and also lets an even N
+            be expressed: the paper's N = 60 is T_L = 29.5·dt = 0.295 s.
+        passes (all axes): how many times the filter is applied; ``None`` means 1 for "eq4" (eq. (4)
+            itself) and 2 for "filtfilt" (the paper's simulation). Response ≈ H(ω, T_L)^passes.
+        edge (all axes): edge policy of "eq4" (see :mod:`ilc.filters`); "filtfilt" always reflects
+            oddly like MATLAB.
+    """
+
+    gamma: PerAxis
+    t_l: PerAxis
+    advance: PerAxisInt = 0
+    filter: FilterKind = "eq4"
+    passes: int | None = None
+    edge: Edge = "odd"
+
+    def __post_init__(self) -> None:
+        _set(self, "gamma", frozen_param(self.gamma, "gamma", **_GAMMA))
+        _set(self, "t_l", frozen_param(self.t_l, "t_l", **_T_L))
+        _set(self, "advance", frozen_param(self.advance, "advance", **_ADVANCE))
+        check_choice(self.filter, "filter", FILTERS)
+        check_choice(self.edge, "edge", EDGES)
+        passes = default_passes(self.filter) if self.passes is None else self.passes
+        _set(self, "passes", check_int(passes, "passes", low=1))
+
+    def _learn(self, u_fb: np.ndarray, j: int, n_axes: int, dt: float) -> np.ndarray:
+        t_l = per_axis(self.t_l, n_axes, "t_l")[j]
+        if self.filter == "filtfilt":
+            return boxcar_filtfilt(u_fb, int(np.rint(2.0 * t_l / dt)) + 1, passes=self.passes)
+        M = _samples(t_l, dt)
+        for _ in range(self.passes):
+            u_fb = lsi2(u_fb, M, edge=self.edge)
+        return u_fb
+
+
+@dataclass(frozen=True)
+class PType(_AdvancedUpdate):
+    """The plain update, eq. (3) (LSI² with T_L = 0): ``u_ff' = u_ff + γ · advance(u_fb, a)``.
+
+    gamma (per axis, >= 0) is dimensionless; advance (per axis, samples, >= 0).
+    """
+
+    gamma: PerAxis
+    advance: PerAxisInt = 0
+
+    def __post_init__(self) -> None:
+        _set(self, "gamma", frozen_param(self.gamma, "gamma", **_GAMMA))
+        _set(self, "advance", frozen_param(self.advance, "advance", **_ADVANCE))
+
+
+@dataclass(frozen=True)
+class SingleIntegration(_AdvancedUpdate):
+    """The single-integration variant of Remark 3.1: ``u_ff' = u_ff + γ · advance(LSI(u_fb), a)``.
+
+    LSI is the centred boxcar of length 2M+1, M = round(T_L/dt), response ≈ H'(ω, T_L).
+    gamma (per axis, >= 0); t_l (per axis, seconds, >= 0); advance (per axis, samples, >= 0);
+    edge as in :func:`ilc.filters.local_integration`.
+    """
+
+    gamma: PerAxis
+    t_l: PerAxis
+    advance: PerAxisInt = 0
+    edge: Edge = "odd"
+
+    def __post_init__(self) -> None:
+        _set(self, "gamma", frozen_param(self.gamma, "gamma", **_GAMMA))
+        _set(self, "t_l", frozen_param(self.t_l, "t_l", **_T_L))
+        _set(self, "advance", frozen_param(self.advance, "advance", **_ADVANCE))
+        check_choice(self.edge, "edge", EDGES)
+
+    def _learn(self, u_fb: np.ndarray, j: int, n_axes: int, dt: float) -> np.ndarray:
+        M = _samples(per_axis(self.t_l, n_axes, "t_l")[j], dt)
+        return local_integration(u_fb, M, edge=self.edge)
+
+
+@dataclass(frozen=True)
+class QFilteredPType(_AdvancedUpdate):
+    """Q-filtered P-type ILC: ``u_ff' = Q(u_ff + γ · advance(u_fb, a))``.
+
+    Q is a Butterworth low-pass of ``order`` (all axes, >= 1) with cut-off ``cutoff_hz`` (per axis,
+    Hz, in (0, 1/(2 dt))), applied forward and backward (``scipy.signal.sosfiltfilt``, odd padding):
+    zero phase, magnitude |B(ω)|², hence -6 dB at the cut-off and roll-off of 2·order. Q acts on
+    the whole new feedforward, so content above the cut-off is removed from the memory each trial
+    (the usual robustness-for-accuracy trade: the fixed point is no longer the plant inverse there).
+    gamma (per axis, >= 0); advance (per axis, samples, >= 0).
+    """
+
+    gamma: PerAxis
+    cutoff_hz: PerAxis
+    order: int = 2
+    advance: PerAxisInt = 0
+
+    def __post_init__(self) -> None:
+        _set(self, "gamma", frozen_param(self.gamma, "gamma", **_GAMMA))
+        _set(self, "cutoff_hz", frozen_param(self.cutoff_hz, "cutoff_hz", low=0.0, low_open=True))
+        _set(self, "order", check_int(self.order, "order", low=1, high=12))
+        _set(self, "advance", frozen_param(self.advance, "advance", **_ADVANCE))
+
+    def _post(self, u_next: np.ndarray, j: int, n_axes: int, dt: float) -> np.ndarray:
+        fc = per_axis(self.cutoff_hz, n_axes, "cutoff_hz")[j]
+        nyquist = 0.5 / dt
+        if not fc < nyquist:
+            raise ValueError(f"cutoff_hz must be in (0, {nyquist:g}) Hz for dt={dt:g} s, got {fc:g}")
+        sos = scipy.signal.butter(self.order, fc, btype="low", output="sos", fs=1.0 / dt)
+        return scipy.signal.sosfiltfilt(sos, u_next, padtype="odd")
