@@ -1,0 +1,305 @@
+"""Analysis and design formulas of Chen & Moore, Sec. 3, plus a G_c estimate from recorded trials.
+
+* :func:`convergence_rate` -- ρ(ω, γ, T_L) = |1 - γ H(ω, T_L) G_c(jω)|, eq. (6).
+* :func:`lsi2_bandwidth_root`, :func:`t_l_from_bandwidth` -- eq. (12)-(14): ω·T_L = x* with
+  (sin x*/x*)² = √2/2, x* = 1.0019 (the paper rounds to 1.002).
+* :func:`dominant_frequency`, :func:`omega_c_from_feedback` -- the "alternative practical design
+  procedure": ω_c' a little above the DFT magnitude peak of the first trial's feedback.
+* :func:`gamma_optimal` (eq. (16)/(17)), :func:`gamma_bound` (eq. (18)), :func:`speed_limit` (eq. (20)).
+* :func:`estimate_G_c` -- G_c(jω) from two recorded trials with different feedforward (eq. (9)).
+
+Frequencies ω are in rad/s, T_L in seconds, dt the sampling period in seconds. G_c is the closed-loop
+transfer function C G/(1 + C G); the paper writes its polar form as "G(jω) = A(ω)e^{jθ(ω)}" in
+eq. (15)-(20), but the quantity in eq. (6) that is being minimised is G_c, so A and θ here are the
+magnitude and phase of G_c.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import scipy.fft
+import scipy.ndimage
+import scipy.optimize
+import scipy.signal
+from numpy.typing import ArrayLike
+
+from ._util import as_columns, check_choice, check_dt, check_int, check_real
+from .filters import H
+
+__all__ = [
+    "convergence_rate",
+    "lsi2_bandwidth_root",
+    "t_l_from_bandwidth",
+    "dominant_frequency",
+    "omega_c_from_feedback",
+    "gamma_optimal",
+    "gamma_bound",
+    "speed_limit",
+    "estimate_G_c",
+    "GcEstimate",
+    "DEFAULT_MARGIN",
+]
+
+DEFAULT_MARGIN = 1.5
+"""ω_c' / ω_peak. With T_L = x*/ω_c' the peak itself is learned with H(ω_peak) = (sin(x*/1.5)/(x*/1.5))²
+≈ 0.86 (−0.65 dB), while everything above ω_c' is attenuated by at least half in energy; 1.2 would
+give 0.79, 2.0 would give 0.92 but leave twice the bandwidth in the memory."""
+
+
+def convergence_rate(
+    omega: ArrayLike,
+    gamma: float,
+    t_l: float,
+    G_c: ArrayLike | Callable[[np.ndarray], ArrayLike],
+    *,
+    advance: int = 0,
+    dt: float = 0.01,
+    response: ArrayLike | Callable[[np.ndarray], ArrayLike] | None = None,
+) -> np.ndarray:
+    """ρ(ω) = |1 - γ L(ω) G_c(jω)| with L = H(ω, T_L) (eq. (6)); ρ < 1 means the ω component shrinks.
+
+    ``G_c`` is an array of complex values at ``omega`` or a callable of ω (rad/s). ``advance``
+    (samples) multiplies L by e^{jω·advance·dt}, the phase lead of the non-causal shift of Sec. 4.
+    ``response`` replaces H(ω, T_L) by another learning-filter response (an array at ``omega`` or a
+    callable), e.g. the exact discrete ``lsi2_response(ω, M, dt)`` or ``H**2`` for two passes.
+    """
+    om = np.asarray(omega, dtype=float)
+    g = G_c(om) if callable(G_c) else G_c
+    g = np.asarray(g, dtype=complex)
+    if response is None:
+        L = H(om, t_l)
+    else:
+        L = np.asarray(response(om) if callable(response) else response, dtype=float)
+    if advance:
+        L = L * np.exp(1j * om * check_int(advance, "advance", low=-np.inf) * check_dt(dt))
+    return np.abs(1.0 - gamma * L * g)
+
+
+def lsi2_bandwidth_root(passes: int = 1) -> float:
+    """x* with H(x*)^passes = √2/2, i.e. sin(x)/x = (√2/2)^(1/(2·passes)) -- eq. (12)-(13).
+
+    For one pass (eq. (4)) x* = 1.0019 (the paper rounds it to 1.002). For the paper's two
+    ``filtfilt`` passes (response ≈ H²) the half-energy point sits lower, x* ≈ 0.715. Solved with
+    ``scipy.optimize.brentq`` on (0, π), where sin(x)/x falls monotonically from 1 to 0.
+    """
+    passes = check_int(passes, "passes", low=1)
+    target = (math.sqrt(2.0) / 2.0) ** (1.0 / (2 * passes))
+    return float(scipy.optimize.brentq(lambda x: math.sin(x) / x - target, 1e-9, math.pi, xtol=1e-14))
+
+
+def t_l_from_bandwidth(omega: ArrayLike, passes: int = 1) -> np.ndarray:
+    """T_L = x*/ω (eq. (14) at equality): the T_L whose LSI² response is at half energy at ω.
+
+    Read with ω = ω_d, the band of the desired motion, eq. (12) asks that ω_d keep at least half its
+    energy, which makes x*/ω_d the *largest* admissible T_L; the paper writes (14) as T_L >= x*/ω,
+    which is the reading with ω = ω_c' as the filter cut-off: everything above ω_c' is attenuated
+    at least by half. Both readings meet at equality, which is what this returns (per entry of ω).
+    """
+    om = check_real(np.ravel(omega), "omega", low=0.0, low_open=True).reshape(np.shape(omega))
+    return lsi2_bandwidth_root(passes) / om
+
+
+def dominant_frequency(
+    u_fb: ArrayLike,
+    dt: float = 0.01,
+    *,
+    detrend: Literal["constant", "linear"] = "constant",
+    pad_factor: int = 8,
+) -> np.ndarray:
+    """Frequency (rad/s) of the DFT magnitude peak of ``u_fb`` per axis, DC excluded.
+
+    ``u_fb`` is ``(n,)`` or ``(n, n_axes)``; returns shape ``()`` or ``(n_axes,)``; NaN for an axis
+    with no variation (no peak to find).
+
+    * DC: the mean is removed before the DFT. On the DFT grid this only zeroes bin 0, so it is the
+      same as excluding DC; it matters because the DFT is zero-padded (below) and a mean would
+      otherwise leak into the interpolated bins next to 0 Hz and win the arg-max.
+    * No linear detrend by default: the slow, ramp-like part of the feedback is exactly what the
+      ILC has to learn, and removing a line would move the peak. ``detrend="linear"`` is available
+      for signals that drift.
+    * Zero-padding to ``pad_factor·n`` points interpolates the DTFT between the DFT bins: on a
+      30 s pass the bins are 2π/30 ≈ 0.21 rad/s apart, too coarse when the peak sits at a few tenths
+      of a rad/s (T_L = x*/ω would be quantised by tens of percent).
+    """
+    dt = check_dt(dt)
+    check_choice(detrend, "detrend", ("constant", "linear"))
+    pad_factor = check_int(pad_factor, "pad_factor", low=1)
+    x, shape = as_columns(u_fb, "u_fb")
+    n = x.shape[0]
+    if n < 3:
+        raise ValueError(f"u_fb needs at least 3 samples for a spectral peak, got {n}")
+    x = scipy.signal.detrend(x, axis=0, type=detrend)
+    nfft = scipy.fft.next_fast_len(pad_factor * n, real=True)
+    mag = np.abs(np.fft.rfft(x, n=nfft, axis=0))
+    mag[0] = 0.0  # DC is zero after detrending up to rounding; never let it win
+    omega = 2.0 * np.pi * np.fft.rfftfreq(nfft, dt)
+    peak = omega[np.argmax(mag, axis=0)]
+    flat = mag.max(axis=0) <= 1e-12 * (1.0 + np.abs(x).max(axis=0)) * n
+    peak = np.where(flat, np.nan, peak)
+    return peak.reshape(shape[1:]) if len(shape) > 1 else peak.reshape(())
+
+
+def omega_c_from_feedback(u_fb: ArrayLike, dt: float = 0.01, margin: float = DEFAULT_MARGIN, **kwargs) -> np.ndarray:
+    """ω_c' = margin × the DFT peak of u_fb (rad/s, per axis): "a little bit higher" (Sec. 3).
+
+    ``margin`` must be >= 1 (see :data:`DEFAULT_MARGIN` for the default's reasoning); keyword
+    arguments go to :func:`dominant_frequency`. Feed the result to :func:`t_l_from_bandwidth`.
+    """
+    margin = float(check_real(margin, "margin", low=1.0))
+    return margin * dominant_frequency(u_fb, dt, **kwargs)
+
+
+def gamma_optimal(G_c_value: ArrayLike, H_value: ArrayLike = 1.0) -> np.ndarray:
+    """γ = cos θ / (H A), eq. (16) (eq. (17) at ω = ω_c), with G_c(jω) = A e^{jθ}.
+
+    It minimises ρ² = 1 - 2γHA cos θ + γ²H²A² (eq. (15)). Negative where cos θ < 0 (the paper notes
+    γ "may be negative at certain frequency range"). Broadcasts; raises if H·A is zero.
+    """
+    g = np.asarray(G_c_value, dtype=complex)
+    h = np.asarray(H_value, dtype=float)
+    scale = h * np.abs(g)
+    if np.any(scale == 0) or not np.all(np.isfinite(scale)):
+        raise ValueError("H_value·|G_c_value| must be finite and nonzero for eq. (16)")
+    return np.cos(np.angle(g)) / scale
+
+
+def gamma_bound() -> float:
+    """γ <= √2, eq. (18).
+
+    The paper states it without derivation ("for most applications, ω_d is quite small"). It
+    follows from combining eq. (12) with eq. (17): T_L is chosen so that H(ω_d, T_L) = √2/2; at a
+    small ω_d the closed loop tracks, G_c(jω_d) ≈ 1 (A ≈ 1, θ ≈ 0); then eq. (16) gives
+    γ = cos θ/(H A) ≈ 1/(√2/2) = √2. So √2 is the gain that is dead-beat at the band edge ω_d;
+    below it H -> 1 and the same γ gives ρ(0) = |1 - √2| = 0.41 < 1, still convergent, while larger
+    γ approach the DC stability limit γ < 2. It is a rule of thumb for G_c ≈ 1, not a hard bound.
+    """
+    return math.sqrt(2.0)
+
+
+def speed_limit(G_c_value: ArrayLike) -> np.ndarray:
+    """ρ* = |sin θ(ω)|, eq. (20): the smallest ρ any γ can reach at ω (eq. (16) put into eq. (15)).
+
+    Substituting γ = cos θ/(H A) into eq. (15) gives ρ² = 1 - cos² θ = sin² θ, whatever H and A:
+    only the phase of G_c limits the speed (valid where the optimal γ is usable, cos θ > 0).
+    """
+    return np.abs(np.sin(np.angle(np.asarray(G_c_value, dtype=complex))))
+
+
+@dataclass(frozen=True, eq=False)
+class GcEstimate:
+    """Non-parametric estimate of G_c(jω) from a pair of trials (see :func:`estimate_G_c`).
+
+    Attributes:
+        omega: (n_freq,) frequencies in rad/s (0 to the Nyquist frequency π/dt).
+        value: (n_freq, n_axes) complex estimate; NaN where the excitation was too weak or the
+            coherence too low to trust.
+        coherence: (n_freq, n_axes) magnitude-squared coherence of ΔU_ff and -ΔU_fb over the
+            smoothing band (1 = perfectly linear relation, 0 = unrelated).
+    """
+
+    omega: np.ndarray
+    value: np.ndarray
+    coherence: np.ndarray
+
+    def at(self, omega: ArrayLike) -> np.ndarray:
+        """Estimate at the given frequency(ies) (rad/s), interpolated linearly in real and imaginary
+        parts between neighbouring valid bins; shape ``omega.shape + (n_axes,)``. NaN outside the
+        valid bins and inside masked gaps (wider than one bin)."""
+        om = np.asarray(omega, dtype=float)
+        out = np.full(om.shape + (self.value.shape[1],), np.nan, dtype=complex)
+        step = self.omega[1] - self.omega[0] if self.omega.size > 1 else np.inf
+        for j in range(self.value.shape[1]):
+            ok = np.isfinite(self.value[:, j])
+            if not ok.any():
+                continue
+            w, v = self.omega[ok], self.value[ok, j]
+            est = np.interp(om, w, v.real) + 1j * np.interp(om, w, v.imag)
+            # only between valid bins at most one masked bin apart: never bridge a masked band
+            right = np.clip(np.searchsorted(w, om), 1, max(w.size - 1, 1))
+            gap = w[right] - w[right - 1] if w.size > 1 else np.zeros_like(om)
+            exact = np.isclose(om[..., None], w).any(axis=-1)
+            inside = (om >= w[0]) & (om <= w[-1]) & ((gap <= 2.0 * step * (1 + 1e-9)) | exact)
+            out[..., j] = np.where(inside, est, np.nan)
+        return out
+
+
+def estimate_G_c(
+    u_ff_a: ArrayLike,
+    u_fb_a: ArrayLike,
+    u_ff_b: ArrayLike,
+    u_fb_b: ArrayLike,
+    dt: float = 0.01,
+    *,
+    smooth_bins: int = 3,
+    rel_threshold: float = 0.05,
+    min_coherence: float = 0.9,
+    difference: bool = True,
+) -> GcEstimate:
+    """Estimate G_c(jω) from two trials a, b that differ in their feedforward.
+
+    By eq. (9), U_fb = -G_c U_ff + G_c Y_d/G; the second term is the same in both trials (same
+    y_d, repeating disturbances), so ΔU_fb = -G_c ΔU_ff with Δ = b - a, and the estimate is the DFT
+    ratio -ΔU_fb/ΔU_ff, computed as cross-spectrum over auto-spectrum (H1) with both spectra averaged
+    over ``smooth_bins`` neighbouring bins (odd; 1 = plain ratio). The averaging steadies the ratio
+    against noise and gives a coherence from a single pair of trials, but biases it where G_c or the
+    excitation changes quickly across the bins, so keep it narrow (bins are 2π/T apart: 0.21 rad/s
+    on a 30 s pass).
+
+    ``difference=True`` (default) takes the first difference of both Δ signals before the DFT. The
+    same filter 1 - z⁻¹ on both sides leaves the ratio unchanged, but a feedforward change that is
+    step-like (what an ILC update on a ramp-following loop looks like) becomes a signal that starts
+    and ends near zero, so the DFT's implicit periodic extension no longer adds a jump whose
+    response the record does not contain: on a 30 s pass of the test loop this cut the error at
+    1-5 rad/s from 40-300 % to a few percent. The DC bin then compares the end values of the two
+    Δ signals (the steady-state gain only if the loop has settled by the end of the pass).
+
+    Bins are masked (NaN) where the smoothed |ΔU_ff| (after differencing, if on) is below
+    ``rel_threshold`` times its maximum (not excited: noise over noise), where the coherence is
+    below ``min_coherence``, or where fewer than ``smooth_bins`` consecutive bins pass both tests.
+    What remains is the finite-record (transient) error, of the order of the loop's settling time
+    over the pass length: 2-7 % at 0.3-5 rad/s on the 30 s test loop of the tests.
+
+    Inputs are ``(n,)`` or ``(n, n_axes)``; the result's ``value`` is always ``(n_freq, n_axes)``.
+    """
+    dt = check_dt(dt)
+    smooth_bins = check_int(smooth_bins, "smooth_bins", low=1)
+    if smooth_bins % 2 == 0:
+        raise ValueError(f"smooth_bins must be an odd integer in [1, inf), got {smooth_bins}")
+    rel_threshold = float(check_real(rel_threshold, "rel_threshold", low=0.0, high=1.0))
+    min_coherence = float(check_real(min_coherence, "min_coherence", low=0.0, high=1.0))
+    ffa, shape = as_columns(u_ff_a, "u_ff_a")
+    arrays = [as_columns(v, name) for v, name in ((u_fb_a, "u_fb_a"), (u_ff_b, "u_ff_b"), (u_fb_b, "u_fb_b"))]
+    if any(s != shape for _, s in arrays):
+        raise ValueError(f"all four signals must have the same shape, got {[shape] + [s for _, s in arrays]}")
+    fba, ffb, fbb = (a for a, _ in arrays)
+    d_ff, d_fb = ffb - ffa, fbb - fba
+    if difference:
+        d_ff = np.diff(d_ff, axis=0, prepend=0.0)  # trials start from rest: zero before k = 0
+        d_fb = np.diff(d_fb, axis=0, prepend=0.0)
+    X = np.fft.rfft(d_ff, axis=0)
+    Y = -np.fft.rfft(d_fb, axis=0)
+
+    def smooth(z: np.ndarray) -> np.ndarray:
+        return scipy.ndimage.uniform_filter1d(z, smooth_bins, axis=0, mode="nearest")
+
+    sxy = smooth((Y * np.conj(X)).real) + 1j * smooth((Y * np.conj(X)).imag)
+    sxx = np.maximum(smooth(np.abs(X) ** 2), 0.0)  # running sums can dip below 0 by rounding
+    syy = np.maximum(smooth(np.abs(Y) ** 2), 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        value = sxy / sxx
+        coherence = np.abs(sxy) ** 2 / (sxx * syy)
+    coherence = np.nan_to_num(coherence, nan=0.0)
+    valid = (np.sqrt(sxx) > rel_threshold * np.sqrt(sxx.max(axis=0, keepdims=True))) & (coherence >= min_coherence)
+    if smooth_bins > 1:
+        # a coherence from a few bins is biased high: pure noise passes the threshold now and then.
+        # Keep only runs of at least smooth_bins valid bins, which isolated chance passes are not.
+        structure = np.ones((smooth_bins, 1), dtype=bool)
+        valid = scipy.ndimage.binary_opening(valid, structure=structure)
+    value = np.where(valid, value, np.nan + 0j)
+    omega = 2.0 * np.pi * np.fft.rfftfreq(ffa.shape[0], dt)
+    return GcEstimate(omega=omega, value=value, coherence=coherence)
