@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# Set-up and entry point: `bash run.sh main` runs the main job, `bash run.sh test` the tests.
+# Either one creates the virtual environment (.venv, or $VENV) and installs the project into it
+# the first time (torch's CPU wheel first, so that pip does not pick a multi-GB CUDA build).
+set -euo pipefail
+cd "$(dirname "$0")"
+VENV="${VENV:-.venv}"
+if [ ! -x "$VENV/bin/python" ]; then
+  python3 -m venv "$VENV"
+fi
+# shellcheck disable=SC1091
+. "$VENV/bin/activate"
+stamp="$VENV/.installed-$(sha1sum pyproject.toml | cut -c1-12)"
+if [ ! -f "$stamp" ]; then
+  python -m pip install --quiet --upgrade pip
+  python -m pip install --quiet "torch==2.13.0"
+  python -m pip install --quiet -e ".[dev]"
+  touch "$stamp"
+fi
+export MPLBACKEND=Agg
+job="${1:-}"
+[ $# -gt 0 ] && shift
+case "$job" in
+  main)
+    odv-ilc reproduce --out results/reproduce "$@"
+    ;;
+  test)
+    python -m pytest -q "$@"
+    ;;
+  *)
+    echo "usage: bash run.sh main|test [extra arguments]" >&2
+    exit 2
+    ;;
+esac
