@@ -8,9 +8,10 @@ Modules:
     filters    eq. (4) ``lsi2``, the paper's ``boxcar_filtfilt``, ``local_integration``, ``advance``,
                the responses ``H`` (eq. (8)), ``H_single`` (Remark 3.1) and their exact discrete forms.
     laws       update laws as frozen value types: ``LSI2``, ``PType`` (eq. (3)), ``SingleIntegration``,
-               ``QFilteredPType``.
+               ``QFilteredPType``, and ``NormOptimal`` on a lifted model identified from two trials.
     design     eq. (6) ``convergence_rate``, eq. (12)-(14) T_L design, the DFT-based ω_c' procedure,
-               eq. (16)-(18) γ design, eq. (20) ``speed_limit``, and ``estimate_G_c`` from trials.
+               eq. (16)-(18) γ design, eq. (20) ``speed_limit``; G_c from recorded trials as a DFT
+               ratio (``estimate_G_c``) or a causal FIR model (``identify_impulse_response``).
     schedules  ``Settings`` and the ``Schedule`` rules: ``ConstantRule``, ``PaperRule``,
                ``AdaptiveRule``, ``DesignRule``.
     driver     ``run(trial, schedule, iterations, ...) -> History``.
@@ -20,16 +21,19 @@ Conventions: time on axis 0, signals ``(n,)`` or ``(n, n_axes)``; ``dt`` in seco
 per-axis parameters are a scalar or one value per axis; T_L (``t_l``) in seconds, M and advance in
 samples. Nothing here knows about vehicles.
 
-Left out: a norm-optimal ILC law on a lifted model identified from recorded trials.
+Not here: plant models (the package only sees trials), multi-axis coupling in the laws (each axis is
+learned on its own, as in the paper), and an H∞/μ-synthesis Q-filter design.
 """
 
 from .design import (
     GcEstimate,
+    ImpulseModel,
     convergence_rate,
     dominant_frequency,
     estimate_G_c,
     gamma_bound,
     gamma_optimal,
+    identify_impulse_response,
     lsi2_bandwidth_root,
     omega_c_from_feedback,
     speed_limit,
@@ -48,7 +52,7 @@ from .filters import (
     lsi2_kernel,
     lsi2_response,
 )
-from .laws import LSI2, Law, PType, QFilteredPType, SingleIntegration
+from .laws import LSI2, Law, NormOptimal, PType, QFilteredPType, SingleIntegration
 from .metrics import (
     LearningCurveMetrics,
     PassMetrics,
@@ -82,6 +86,7 @@ __all__ = [
     "PType",
     "SingleIntegration",
     "QFilteredPType",
+    "NormOptimal",
     # design
     "convergence_rate",
     "lsi2_bandwidth_root",
@@ -93,6 +98,8 @@ __all__ = [
     "speed_limit",
     "estimate_G_c",
     "GcEstimate",
+    "ImpulseModel",
+    "identify_impulse_response",
     # schedules
     "Settings",
     "Schedule",

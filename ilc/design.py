@@ -7,6 +7,8 @@
   procedure": ω_c' a little above the DFT magnitude peak of the first trial's feedback.
 * :func:`gamma_optimal` (eq. (16)/(17)), :func:`gamma_bound` (eq. (18)), :func:`speed_limit` (eq. (20)).
 * :func:`estimate_G_c` -- G_c(jω) from two recorded trials with different feedforward (eq. (9)).
+* :func:`identify_impulse_response` -- the same relation fitted in the time domain as a causal FIR
+  model of G_c (an :class:`ImpulseModel`), the lifted model used by :class:`ilc.laws.NormOptimal`.
 
 Frequencies ω are in rad/s, T_L in seconds, dt the sampling period in seconds. G_c is the closed-loop
 transfer function C G/(1 + C G); the paper writes its polar form as "G(jω) = A(ω)e^{jθ(ω)}" in
@@ -23,6 +25,7 @@ from typing import Literal
 
 import numpy as np
 import scipy.fft
+import scipy.linalg
 import scipy.ndimage
 import scipy.optimize
 import scipy.signal
@@ -42,6 +45,8 @@ __all__ = [
     "speed_limit",
     "estimate_G_c",
     "GcEstimate",
+    "ImpulseModel",
+    "identify_impulse_response",
     "DEFAULT_MARGIN",
 ]
 
@@ -303,3 +308,77 @@ def estimate_G_c(
     value = np.where(valid, value, np.nan + 0j)
     omega = 2.0 * np.pi * np.fft.rfftfreq(ffa.shape[0], dt)
     return GcEstimate(omega=omega, value=value, coherence=coherence)
+
+
+@dataclass(frozen=True, eq=False)
+class ImpulseModel:
+    """Causal FIR model of G_c per axis: the lifted (lower-triangular Toeplitz) map u_ff -> -u_fb.
+
+    Attributes:
+        impulse: (L, n_axes) impulse response samples g[0..L-1] (dimensionless per sample: u_fb and
+            u_ff share their unit), so that -Δu_fb[k] ≈ Σ_m g[m] Δu_ff[k-m].
+        dt: sampling period in seconds.
+    """
+
+    impulse: np.ndarray
+    dt: float = 0.01
+
+    @property
+    def n_axes(self) -> int:
+        return int(self.impulse.shape[1])
+
+    def apply(self, u: np.ndarray, j: int) -> np.ndarray:
+        """G u on axis j: causal convolution from rest, truncated to len(u) (the lifted matrix times u)."""
+        return scipy.signal.oaconvolve(u, self.impulse[:, j])[: u.shape[0]]
+
+    def apply_adjoint(self, v: np.ndarray, j: int) -> np.ndarray:
+        """Gᵀ v on axis j: the same filter run backwards in time (anti-causal correlation)."""
+        return self.apply(v[::-1], j)[::-1]
+
+    def response(self, omega: ArrayLike) -> np.ndarray:
+        """Frequency response Σ_m g[m] e^{-jωm dt}, shape ``omega.shape + (n_axes,)``."""
+        om = np.asarray(omega, dtype=float)
+        k = np.arange(self.impulse.shape[0]) * self.dt
+        return np.exp(-1j * om[..., None] * k) @ self.impulse
+
+
+def identify_impulse_response(
+    u_ff_a: ArrayLike,
+    u_fb_a: ArrayLike,
+    u_ff_b: ArrayLike,
+    u_fb_b: ArrayLike,
+    dt: float = 0.01,
+    *,
+    length: float = 5.0,
+    ridge: float = 1e-6,
+) -> ImpulseModel:
+    """Fit a causal FIR model of G_c, ``length`` seconds long, from two trials (eq. (9) in time).
+
+    With Δ = b - a, eq. (9) says -Δu_fb = G_c Δu_ff; from rest this is an exact causal convolution
+    on the recorded window (no leakage, unlike the DFT ratio of :func:`estimate_G_c`). The taps
+    solve the ridge-regularised least squares (XᵀX + λI) g = Xᵀ(-Δu_fb), X the delay matrix of Δu_ff,
+    λ = ``ridge`` · trace(XᵀX)/L: the smooth feedforward changes an ILC makes excite high
+    frequencies weakly, and the ridge keeps those directions from being fitted to noise. ``length``
+    should cover the loop's settling time; the fit is only as good as the excitation in Δu_ff.
+    """
+    dt = check_dt(dt)
+    ridge = float(check_real(ridge, "ridge", low=0.0))
+    ffa, shape = as_columns(u_ff_a, "u_ff_a")
+    arrays = [as_columns(v, name) for v, name in ((u_fb_a, "u_fb_a"), (u_ff_b, "u_ff_b"), (u_fb_b, "u_fb_b"))]
+    if any(s != shape for _, s in arrays):
+        raise ValueError(f"all four signals must have the same shape, got {[shape] + [s for _, s in arrays]}")
+    fba, ffb, fbb = (a for a, _ in arrays)
+    n = ffa.shape[0]
+    taps = int(np.rint(float(check_real(length, "length", low=0.0, low_open=True)) / dt))
+    if not 1 <= taps <= n:
+        raise ValueError(f"length must be in [dt, n·dt] = [{dt:g}, {n * dt:g}] s, got {length!r}")
+    d_ff, target = ffb - ffa, -(fbb - fba)
+    impulse = np.zeros((taps, ffa.shape[1]))
+    for j in range(ffa.shape[1]):
+        if not np.any(d_ff[:, j]):
+            raise ValueError(f"axis {j}: the two trials have the same feedforward; nothing to identify")
+        X = scipy.linalg.toeplitz(d_ff[:, j], np.zeros(taps))
+        gram = X.T @ X
+        lam = ridge * np.trace(gram) / taps
+        impulse[:, j] = scipy.linalg.solve(gram + lam * np.eye(taps), X.T @ target[:, j], assume_a="pos")
+    return ImpulseModel(impulse=impulse, dt=dt)

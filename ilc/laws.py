@@ -9,6 +9,9 @@ never modified. Every parameter marked "per axis" is a scalar or a sequence of l
 * :class:`SingleIntegration` -- the same law with the single local integration H' (Remark 3.1).
 * :class:`QFilteredPType` -- the literature's standard robust law: u_ff' = Q(u_ff + γ·advance(u_fb)),
   Q a zero-phase Butterworth low-pass.
+* :class:`NormOptimal` -- norm-optimal ILC on a lifted FIR model of G_c identified from two
+  recorded trials (:func:`ilc.design.identify_impulse_response`); not in the paper, a model-based
+  reference point.
 
 A law's ``gamma`` must be finite and >= 0: with integral action in the loop G_c(0) = 1, so a negative
 gain gives ρ(0) = 1 + |γ| > 1 in eq. (6), i.e. divergence at DC whatever T_L is.
@@ -22,12 +25,14 @@ from typing import Literal, Protocol, runtime_checkable
 
 import numpy as np
 import scipy.signal
+import scipy.sparse.linalg
 from numpy.typing import ArrayLike
 
-from ._util import as_columns, check_choice, check_dt, check_int, frozen_param, per_axis
+from ._util import as_columns, check_choice, check_dt, check_int, check_real, frozen_param, per_axis
+from .design import ImpulseModel
 from .filters import EDGES, Edge, advance, boxcar_filtfilt, local_integration, lsi2
 
-__all__ = ["Law", "LSI2", "PType", "SingleIntegration", "QFilteredPType", "FILTERS"]
+__all__ = ["Law", "LSI2", "PType", "SingleIntegration", "QFilteredPType", "NormOptimal", "FILTERS"]
 
 PerAxis = float | Sequence[float]
 PerAxisInt = int | Sequence[int]
@@ -210,3 +215,58 @@ class QFilteredPType(_AdvancedUpdate):
             raise ValueError(f"cutoff_hz must be in (0, {nyquist:g}) Hz for dt={dt:g} s, got {fc:g}")
         sos = scipy.signal.butter(self.order, fc, btype="low", output="sos", fs=1.0 / dt)
         return scipy.signal.sosfiltfilt(sos, u_next, padtype="odd")
+
+
+@dataclass(frozen=True, eq=False)
+class NormOptimal:
+    """Norm-optimal ILC on a lifted model: ``u_ff' = u_ff + Δ`` with Δ minimising, per axis,
+
+        ||u_fb - G Δ||² + weight·||Δ||²,   i.e.   (GᵀG + weight·I) Δ = Gᵀ u_fb,
+
+    where G is the lifted (lower-triangular Toeplitz) map u_ff -> -u_fb of ``model`` (eq. (9) says
+    the next trial's feedback is u_fb - G_c Δ, so this is the one-step prediction of it). ``weight``
+    (per axis, > 0, dimensionless because u_ff and u_fb share their unit) trades speed for
+    robustness: 0 would invert the model (dead-beat if the model were exact), larger values
+    learn more slowly but tolerate model error. With an exact model the feedback norm falls
+    monotonically for any weight > 0.
+
+    The system is solved matrix-free by conjugate gradients (G and Gᵀ are FFT convolutions), so
+    a 3001-sample pass costs milliseconds, not a 3001² factorisation. The model's dt must match.
+    """
+
+    model: ImpulseModel
+    weight: float | Sequence[float] = 1e-2
+    rtol: float = 1e-8
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.model, ImpulseModel):
+            raise ValueError(f"model must be an ilc.design.ImpulseModel, got {type(self.model).__name__}")
+        _set(self, "weight", frozen_param(self.weight, "weight", low=0.0, low_open=True))
+        check_real(self.rtol, "rtol", low=0.0, high=1.0, low_open=True, high_open=True)
+
+    def update(self, u_ff: ArrayLike, u_fb: ArrayLike, dt: float = 0.01) -> np.ndarray:
+        """Next feedforward from this trial's ``u_ff`` and ``u_fb`` (same shape); returns a new array."""
+        dt = check_dt(dt)
+        if not np.isclose(dt, self.model.dt):
+            raise ValueError(f"dt={dt:g} s differs from the model's dt={self.model.dt:g} s")
+        ff, shape = as_columns(u_ff, "u_ff")
+        fb, fb_shape = as_columns(u_fb, "u_fb")
+        if fb_shape != shape:
+            raise ValueError(f"u_ff and u_fb must have the same shape, got {shape} and {fb_shape}")
+        n, n_axes = ff.shape
+        if n_axes != self.model.n_axes:
+            raise ValueError(f"the model has {self.model.n_axes} axes but the signal has {n_axes}")
+        weight = per_axis(self.weight, n_axes, "weight")
+        out = ff.copy()
+        for j in range(n_axes):
+            model, w = self.model, float(weight[j])
+            normal = scipy.sparse.linalg.LinearOperator(
+                (n, n), matvec=lambda x, j=j, w=w: model.apply_adjoint(model.apply(np.ravel(x), j), j) + w * np.ravel(x),
+                dtype=float,
+            )
+            rhs = model.apply_adjoint(fb[:, j], j)
+            delta, info = scipy.sparse.linalg.cg(normal, rhs, rtol=self.rtol, maxiter=10 * n)
+            if info != 0:
+                raise RuntimeError(f"conjugate gradients did not converge on axis {j} (info={info})")
+            out[:, j] += delta
+        return out.reshape(shape)

@@ -123,3 +123,60 @@ def test_update_time_validation() -> None:
         PType(0.1).update(U_FF, U_FB[:, :2])
     with pytest.raises(ValueError, match=r"dt must be in \(0, inf\)"):
         PType(0.1).update(U_FF, U_FB, dt=0.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# norm-optimal ILC on an identified lifted model
+# ---------------------------------------------------------------------------------------------
+def _z_like_pair(noise: float = 0.001):
+    from ilc_linear_loop import LinearLoop
+
+    loop = LinearLoop()
+    t = np.arange(3001) * DT
+    y_d = np.cumsum(np.where(t < 10, 1.0, np.where(t < 20, -1.0, 1.0))) * DT
+    rng = np.random.default_rng(5)
+    _, fb0 = loop(np.zeros_like(t), y_d)
+    fb0 = fb0 + noise * rng.normal(size=t.size)
+    ff1 = LSI2(0.5, 0.3, advance=40).update(np.zeros_like(t), fb0, DT)
+    _, fb1 = loop(ff1, y_d)
+    fb1 = fb1 + noise * rng.normal(size=t.size)
+    return loop, y_d, np.zeros_like(t), fb0, ff1, fb1
+
+
+def test_identified_impulse_response_matches_G_c() -> None:
+    from ilc.design import identify_impulse_response
+
+    loop, _, ff0, fb0, ff1, fb1 = _z_like_pair()
+    model = identify_impulse_response(ff0, fb0, ff1, fb1, DT, length=8.0)
+    w = np.array([0.3, 1.0, 2.0, 3.0, 5.0])
+    # an 8 s FIR covers this loop's settling (slowest pole 0.72 rad/s): measured ≤ 1.1 % error
+    np.testing.assert_array_less(np.abs(model.response(w)[:, 0] / loop.G_c(w) - 1), 0.03)
+    x = RNG.normal(size=3001)
+    v = RNG.normal(size=3001)
+    assert np.dot(model.apply(x, 0), v) == pytest.approx(np.dot(x, model.apply_adjoint(v, 0)))  # adjoint
+    with pytest.raises(ValueError, match="same feedforward"):
+        identify_impulse_response(ff1, fb1, ff1, fb1, DT)
+    with pytest.raises(ValueError, match="length must be"):
+        identify_impulse_response(ff0, fb0, ff1, fb1, DT, length=100.0)
+
+
+def test_norm_optimal_learns_fast_and_monotonically_on_the_identified_model() -> None:
+    import ilc
+    from ilc.design import identify_impulse_response
+    from ilc.laws import NormOptimal
+
+    loop, y_d, ff0, fb0, ff1, fb1 = _z_like_pair()
+    model = identify_impulse_response(ff0, fb0, ff1, fb1, DT, length=8.0)
+    law = NormOptimal(model, weight=1e-2)
+    h = ilc.run(lambda u: loop(u, y_d), ilc.ConstantRule(0.0, 0.0), 3, shape=3001, law=lambda s: law)
+    fb_norm = np.linalg.norm(h.u_fb, axis=1)
+    assert np.all(np.diff(fb_norm) < 0)
+    assert h.sigma[3] < 0.03 * h.sigma[0]  # measured 0.014; the paper's rule is at 0.30 after 3
+    with pytest.raises(ValueError, match=r"weight must be in \(0, inf\)"):
+        NormOptimal(model, weight=0.0)
+    with pytest.raises(ValueError, match="differs from the model's dt"):
+        law.update(ff0, fb0, dt=0.02)
+    with pytest.raises(ValueError, match="model has 1 axes"):
+        law.update(U_FF, U_FB, dt=DT)
+    with pytest.raises(ValueError, match="ImpulseModel"):
+        NormOptimal(model=None)  # type: ignore[arg-type]
