@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 import scipy.fft
@@ -149,7 +149,9 @@ def dominant_frequency(
     return peak.reshape(shape[1:]) if len(shape) > 1 else peak.reshape(())
 
 
-def omega_c_from_feedback(u_fb: ArrayLike, dt: float = 0.01, margin: float = DEFAULT_MARGIN, **kwargs) -> np.ndarray:
+def omega_c_from_feedback(
+    u_fb: ArrayLike, dt: float = 0.01, margin: float = DEFAULT_MARGIN, **kwargs: Any
+) -> np.ndarray:
     """ω_c' = margin × the DFT peak of u_fb (rad/s, per axis): "a little bit higher" (Sec. 3).
 
     ``margin`` must be >= 1 (see :data:`DEFAULT_MARGIN` for the default's reasoning); keyword

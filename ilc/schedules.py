@@ -248,6 +248,9 @@ class AdaptiveRule:
       re-evaluated every iteration), clipped to [``t_l_min``, ``t_l_max``] s and to the pass length
       (4M+1 <= n).
 
+    ``advance`` (samples, per axis), ``filter`` and ``passes`` go into the settings unchanged; with
+    ``passes`` > 1 eq. (14) uses the root of H^passes = √2/2 (:func:`ilc.design.lsi2_bandwidth_root`).
+
     The rule keeps no state: it is a function of the recorded σ's and the latest u_fb, so it can be
     resumed, replayed, or compared with another tuner on the same history.
     """
@@ -324,6 +327,9 @@ class DesignRule:
       pair exists (the first update), or where the estimate is missing or gives γ <= 0, the
       conservative ``gamma_initial`` is used. The result is clipped to (0, ``gamma_max``], default
       √2 (eq. (18)).
+
+    ``advance`` (samples, per axis), ``filter`` and ``passes`` go into the settings unchanged;
+    ``t_l_fallback`` (s) is used for an axis whose u_fb⁰ has no spectral peak (no feedback at all).
     """
 
     margin: float = DEFAULT_MARGIN
@@ -346,12 +352,13 @@ class DesignRule:
         return default_passes(self.filter) if self.passes is None else self.passes
 
     def design_t_l(self, history: Sequence[IterationRecord]) -> np.ndarray:
-        """T_L per axis from u_fb⁰ (eq. (14)); also ω_c' = x*/T_L at the returned value."""
+        """T_L per axis from u_fb⁰ (eq. (14)), clipped so that the eq. (4) kernel fits in the pass."""
         first = history[0]
         t_l = _design_t_l(first.u_fb, first.dt, self.margin, self._passes(), fallback=self.t_l_fallback)
         return np.minimum(t_l, _t_l_limit(np.shape(first.u_fb)[0], first.dt))
 
     def omega_c(self, history: Sequence[IterationRecord]) -> np.ndarray:
+        """ω_c' per axis (rad/s): ``margin`` × the DFT peak of u_fb⁰."""
         first = history[0]
         return np.atleast_1d(omega_c_from_feedback(first.u_fb, first.dt, margin=self.margin))
 
