@@ -1,0 +1,334 @@
+"""Scenarios: a Z-command script plus a vehicle, deterministic from a split and an index.
+
+A :class:`Scenario` is what one environment episode (or one ILC run) is played on: the script text,
+the :class:`~odv_env.params.SimConfig` (vehicle, wheel loops, outer loop, sensor noise) and a record
+of how it was drawn. :func:`make_scenario` builds one from a named split and an index (or a
+``numpy.random.Generator``, which picks the index); every number comes from
+``numpy.random.default_rng([split entropy, index])``, so scenario i of a split is the same for
+everyone (on the same numpy, whose ``Generator`` streams are stable across releases in practice).
+
+Splits
+------
+``paper``
+    The paper's Z-path (``odv_env.ZPATH_SCRIPT``) on the default vehicle with the default noise.
+    One scenario (index 0).
+``train``
+    An unbounded family: index 0, 1, 2, ... (a ``Generator`` picks an index in [0, 2**31)).
+``test``
+    A fixed list of :data:`TEST_SIZE` scenarios (indices 0 .. TEST_SIZE-1), held out from ``train``:
+    every quantity below is drawn from a sub-range disjoint from train's, so no test scenario can
+    be drawn in training.
+
+==============================  ======================  ==========================================
+quantity                        train                   test
+==============================  ======================  ==========================================
+commands per script             5 or 6                  7 or 8
+script duration (drawn)         15 -- 29 s              31 -- 45 s
+translation speed               0.5 -- 0.95 m/s         1.0 -- 1.35 m/s
+corner (change of travel dir.)  0 -- 85 deg             90 -- 150 deg
+arc radius                      2.0 -- 4.0 m            1.2 -- 1.9 m
+spin rate while travelling      0 -- 12 deg/s           13 -- 24 deg/s
+spin-in-place rate              15 -- 29 deg/s          30 -- 45 deg/s
+vehicle factors (below)         x [1/1.2, 1.2]          x [1/1.4, 1/1.2) or (1.2, 1.4]
+sensor-noise factor             x [0.5, 1.5]            x (1.5, 2.0]
+==============================  ======================  ==========================================
+
+The gaps between the train and test ranges keep them apart after the script's rounding.
+Every script uses all five Z-commands (translate, translatewithspin, curvewithspin,
+curvewithfixedorientation, spininplace) in a random order, plus one to three more drawn from the
+four moving ones; each command lasts at least 2 s. The vehicle factors multiply these defaults,
+each drawn log-uniformly (test: a random side, then log-uniformly on it), independently:
+``VehicleParams.mass_kg``, ``yaw_inertia_kg_m2``, ``friction_coefficient``,
+``slip_stiffness_n_per_m_s``, ``drive_mass_kg`` (drive-motor lag), ``steer_inertia_kg_m2``
+(steering-motor lag), and ``WheelControlParams.drive_kp_n_per_m_s``, ``steer_kp_n_m_per_rad``
+(wheel-loop gains). The noise factor multiplies both ``SensorParams`` standard deviations.
+The outer PI loop is the operator's and stays at its default.
+
+Every generated script is valid (``trajectory()`` accepts it; tests check it over many indices)
+and the vehicle stays finite on it (the test split is checked in full). Script numbers are rounded
+(mm, 0.001 m/s, 0.01 deg) so the text is short; the geometry is tracked from the rounded values.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from dataclasses import dataclass
+import numpy as np
+
+from .params import SensorParams, SimConfig
+from .zcommands import (
+    CurveWithFixedOrientation,
+    CurveWithSpin,
+    SpinInPlace,
+    Trajectory,
+    Translate,
+    TranslateWithSpin,
+    ZPATH_SCRIPT,
+    format_script,
+    trajectory,
+)
+
+__all__ = ["DT", "OPTION_KEYS", "SPLITS", "SPLIT_RANGES", "TEST_SIZE", "TRAIN_SIZE", "Scenario", "episode_scenario",
+           "make_scenario", "select_scenario", "test_scenarios"]
+
+DT = 0.01
+"""Control period of every scenario's trajectory [s] (the paper's step)."""
+
+SPLITS = ("paper", "train", "test")
+TEST_SIZE = 100
+"""Number of scenarios in the fixed ``test`` list."""
+TRAIN_SIZE = 2**31
+"""``train`` indices a Generator picks from (any int >= 0 is a valid train index)."""
+
+_ENTROPY = {"train": 0x7A1_0D5, "test": 0x7E5_70D5}  # fixed: changing them changes every scenario
+
+
+@dataclass(frozen=True)
+class _Ranges:
+    """The sub-ranges of one split (see the table in the module docstring)."""
+
+    n_commands: tuple[int, int]  # inclusive
+    duration_s: tuple[float, float]
+    speed_m_s: tuple[float, float]
+    corner_deg: tuple[float, float]
+    radius_m: tuple[float, float]
+    travel_spin_deg_s: tuple[float, float]
+    spin_in_place_deg_s: tuple[float, float]
+    factor_log: tuple[float, float]  # |log factor| range; factor = exp(+-u)
+    noise_factor: tuple[float, float]
+
+
+SPLIT_RANGES: dict[str, _Ranges] = {
+    "train": _Ranges(n_commands=(5, 6), duration_s=(15.0, 29.0), speed_m_s=(0.5, 0.95), corner_deg=(0.0, 85.0),
+                     radius_m=(2.0, 4.0), travel_spin_deg_s=(0.0, 12.0), spin_in_place_deg_s=(15.0, 29.0),
+                     factor_log=(0.0, math.log(1.2)), noise_factor=(0.5, 1.5)),
+    "test": _Ranges(n_commands=(7, 8), duration_s=(31.0, 45.0), speed_m_s=(1.0, 1.35), corner_deg=(90.0, 150.0),
+                    radius_m=(1.2, 1.9), travel_spin_deg_s=(13.0, 24.0), spin_in_place_deg_s=(30.0, 45.0),
+                    factor_log=(math.log(1.2), math.log(1.4)), noise_factor=(1.5, 2.0)),
+}
+"""Per-split ranges of the generator (the module docstring's table)."""
+
+_MIN_COMMAND_S = 2.0
+_VEHICLE_FACTORS = ("mass_kg", "yaw_inertia_kg_m2", "friction_coefficient", "slip_stiffness_n_per_m_s",
+                    "drive_mass_kg", "steer_inertia_kg_m2")
+_WHEEL_FACTORS = ("drive_kp_n_per_m_s", "steer_kp_n_m_per_rad")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One script on one vehicle.
+
+    name: ``"paper"``, ``"train-<index>"``, ``"test-<index>"`` or ``"custom"``; split and index
+    say where it came from (None for a custom one); script: Z-command text; config: the vehicle;
+    factors: the multipliers drawn for it, as (field, factor) pairs (empty for paper and custom).
+    """
+
+    name: str
+    split: str | None
+    index: int | None
+    script: str
+    config: SimConfig
+    factors: tuple[tuple[str, float], ...] = ()
+
+    def trajectory(self, dt: float = DT) -> Trajectory:
+        """The sampled reference (cached: scenarios are replayed many times)."""
+        return _trajectory(self.script, dt)
+
+    @classmethod
+    def custom(cls, script: str, config: SimConfig | None = None) -> "Scenario":
+        """A scenario from any valid script and vehicle (checked now, not at the first pass)."""
+        if not isinstance(script, str):
+            raise TypeError(f"script must be Z-command text (str), got {type(script).__name__}")
+        config = SimConfig() if config is None else config
+        if not isinstance(config, SimConfig):
+            raise TypeError(f"config must be an odv_env.SimConfig, got {type(config).__name__}")
+        _trajectory(script, DT)  # raises ZCommandError on a bad script
+        return cls("custom", None, None, script, config)
+
+
+@functools.lru_cache(maxsize=256)
+def _trajectory(script: str, dt: float) -> Trajectory:
+    return trajectory(script, dt)  # arrays are read-only, so sharing them is safe
+
+
+def make_scenario(split: str, which: int | np.random.Generator | None = None) -> Scenario:
+    """Scenario ``which`` of ``split`` (``"paper"``, ``"train"``, ``"test"``).
+
+    ``which`` is an index (train: any int >= 0; test: 0 .. TEST_SIZE-1; paper: 0 or None) or a
+    ``numpy.random.Generator`` that draws the index (one ``integers`` call), so that a scenario drawn
+    at random is still "scenario i" and can be rebuilt from its name.
+    """
+    if split not in SPLITS:
+        raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
+    if split == "paper":
+        if which is not None and not isinstance(which, np.random.Generator) and which != 0:
+            raise ValueError(f"the paper split has one scenario (index 0), got {which!r}")
+        return _paper()
+    if isinstance(which, np.random.Generator):
+        which = int(which.integers(TEST_SIZE if split == "test" else TRAIN_SIZE))
+    if which is None or isinstance(which, bool) or not isinstance(which, (int, np.integer)):
+        raise ValueError(f"a {split} scenario needs an index (int) or a numpy Generator, got {which!r}")
+    which = int(which)
+    if which < 0 or (split == "test" and which >= TEST_SIZE):
+        high = f"{TEST_SIZE - 1}" if split == "test" else "inf"
+        raise ValueError(f"{split} scenario index must be in [0, {high}], got {which}")
+    return _generated(split, which)
+
+
+def test_scenarios(count: int = TEST_SIZE) -> list[Scenario]:
+    """The first ``count`` scenarios of the fixed test list (e.g. a benchmark's "first 20")."""
+    if not 0 <= count <= TEST_SIZE:
+        raise ValueError(f"count must be in [0, {TEST_SIZE}], got {count}")
+    return [make_scenario("test", i) for i in range(count)]
+
+
+test_scenarios.__test__ = False  # not a pytest test, despite the name
+
+
+OPTION_KEYS = ("split", "scenario", "script", "config")
+"""The reset options the environments take (each optional)."""
+
+
+def episode_scenario(split: str, scenario: int | Scenario | None, script: str | None, config: SimConfig | None,
+                     options: dict | None, rng: np.random.Generator) -> Scenario:
+    """An environment's next scenario: its constructor's choice with the reset ``options`` on top.
+
+    Each of the four keys of ``options`` replaces the constructor's value for this episode only;
+    a ``split`` without a ``scenario`` draws a scenario of that split with ``rng``.
+    """
+    options = {} if options is None else dict(options)
+    unknown = set(options) - set(OPTION_KEYS)
+    if unknown:
+        raise ValueError(f"unknown reset option(s) {sorted(unknown)}; the options are {OPTION_KEYS}")
+    split = options.get("split", split)
+    if split not in SPLITS:
+        raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
+    scenario = options.get("scenario", None if "split" in options else scenario)
+    return select_scenario(split, scenario, rng, script=options.get("script", script),
+                           config=options.get("config", config))
+
+
+def select_scenario(split: str, scenario: int | Scenario | None, rng: np.random.Generator,
+                    script: str | None = None, config: SimConfig | None = None) -> Scenario:
+    """What an environment plays on: the given Scenario, or scenario ``scenario`` of ``split``
+    (None: drawn with ``rng``), then with ``script`` and/or ``config`` put in its place if given."""
+    if isinstance(scenario, Scenario):
+        base = scenario
+    else:
+        base = make_scenario(split, rng if scenario is None and split != "paper" else scenario)
+    if script is None and config is None:
+        return base
+    custom = Scenario.custom(base.script if script is None else script, base.config if config is None else config)
+    return dataclasses.replace(custom, name=f"{base.name}+custom")
+
+
+@functools.lru_cache(maxsize=1)
+def _paper() -> Scenario:
+    return Scenario("paper", "paper", 0, ZPATH_SCRIPT, SimConfig())
+
+
+@functools.lru_cache(maxsize=4 * TEST_SIZE)
+def _generated(split: str, index: int) -> Scenario:
+    rng = np.random.default_rng([_ENTROPY[split], index])
+    ranges = SPLIT_RANGES[split]
+    script = _script(rng, ranges)
+    config, factors = _vehicle(rng, ranges)
+    return Scenario(f"{split}-{index}", split, index, script, config, factors)
+
+
+# --------------------------------------------------------------------------- scripts
+
+
+def _script(rng: np.random.Generator, r: _Ranges) -> str:
+    """A random script: all five commands in random order plus extra moving ones, timed to the split."""
+    moving = ("translate", "translatewithspin", "curvewithspin", "curvewithfixedorientation")
+    n = int(rng.integers(r.n_commands[0], r.n_commands[1] + 1))
+    kinds = list(moving) + ["spininplace"] + list(rng.choice(moving, size=n - 5))
+    kinds = [kinds[i] for i in rng.permutation(n)]
+    total = rng.uniform(*r.duration_s)
+    durations = _MIN_COMMAND_S + (total - _MIN_COMMAND_S * n) * rng.dirichlet(np.full(n, 2.0))
+
+    x = y = 0.0
+    heading = 0.0  # direction of travel [rad]
+    theta = 0.0  # body orientation [deg], unwrapped as in the script
+    commands = []
+    for kind, d in zip(kinds, durations):
+        if kind == "spininplace":
+            rate = rng.uniform(*r.spin_in_place_deg_s)
+            theta = _deg(theta + _sign(rng) * rate * d)
+            commands.append(SpinInPlace(theta, _deg(rate)))
+            continue
+        v = _speed(rng.uniform(*r.speed_m_s))
+        heading += _sign(rng) * math.radians(rng.uniform(*r.corner_deg))
+        spin = _sign(rng) * rng.uniform(*r.travel_spin_deg_s) * d
+        if kind in ("translate", "translatewithspin"):
+            length = v * d
+            x, y = _m(x + length * math.cos(heading)), _m(y + length * math.sin(heading))
+            if kind == "translate":
+                commands.append(Translate(x, y, v))
+            else:
+                theta = _deg(theta + spin)
+                commands.append(TranslateWithSpin(x, y, v, theta))
+            continue
+        radius = rng.uniform(*r.radius_m)
+        turn = _sign(rng)  # +1 counter-clockwise (centre on the left of travel), -1 clockwise
+        cx = _m(x - turn * radius * math.sin(heading))
+        cy = _m(y + turn * radius * math.cos(heading))
+        rx, ry = x - cx, y - cy
+        sweep = _deg(turn * math.degrees(v * d / math.hypot(rx, ry)))
+        c, s = math.cos(math.radians(sweep)), math.sin(math.radians(sweep))
+        x, y = cx + rx * c - ry * s, cy + rx * s + ry * c  # exact end, from the rounded numbers
+        heading = math.atan2(y - cy, x - cx) + turn * 0.5 * math.pi
+        if kind == "curvewithspin":
+            theta = _deg(theta + spin)
+            commands.append(CurveWithSpin(cx, cy, sweep, v, theta))
+        else:
+            commands.append(CurveWithFixedOrientation(cx, cy, sweep, v))
+    return format_script(commands)
+
+
+def _sign(rng: np.random.Generator) -> float:
+    return 1.0 if rng.random() < 0.5 else -1.0
+
+
+def _m(value: float) -> float:
+    return round(value, 3)
+
+
+def _speed(value: float) -> float:
+    return round(value, 3)
+
+
+def _deg(value: float) -> float:
+    return round(value, 2)
+
+
+# --------------------------------------------------------------------------- vehicles
+
+
+def _factor(rng: np.random.Generator, r: _Ranges) -> float:
+    return float(math.exp(_sign(rng) * rng.uniform(*r.factor_log)))
+
+
+def _vehicle(rng: np.random.Generator, r: _Ranges) -> tuple[SimConfig, tuple[tuple[str, float], ...]]:
+    base = SimConfig()
+    factors: list[tuple[str, float]] = []
+    vehicle_changes = {}
+    for name in _VEHICLE_FACTORS:
+        f = _factor(rng, r)
+        factors.append((name, f))
+        vehicle_changes[name] = getattr(base.vehicle, name) * f
+    wheel_changes = {}
+    for name in _WHEEL_FACTORS:
+        f = _factor(rng, r)
+        factors.append((name, f))
+        wheel_changes[name] = getattr(base.wheels, name) * f
+    noise = float(rng.uniform(*r.noise_factor))
+    factors.append(("sensor_noise", noise))
+    sensor = SensorParams(position_noise_m=base.sensor.position_noise_m * noise,
+                          orientation_noise_rad=base.sensor.orientation_noise_rad * noise)
+    config = base.replace(vehicle=base.vehicle.replace(**vehicle_changes),
+                          wheels=dataclasses.replace(base.wheels, **wheel_changes), sensor=sensor)
+    return config, tuple(factors)

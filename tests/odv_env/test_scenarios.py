@@ -1,0 +1,147 @@
+"""Scenarios: the paper split, the generated train and test splits, determinism, validity, held-out ranges."""
+
+from __future__ import annotations
+
+import hashlib
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import odv_env
+from odv_env import scenarios as sc
+from odv_env import zcommands as zc
+
+FIVE = {"translate", "translatewithspin", "curvewithspin", "curvewithfixedorientation", "spininplace"}
+TRAIN_SAMPLE = range(200)
+
+
+def _speeds(commands) -> list[float]:
+    return [c.velocity for c in commands if hasattr(c, "velocity")]
+
+
+def test_the_paper_split_is_the_zpath_on_the_default_vehicle():
+    s = sc.make_scenario("paper")
+    assert s == sc.make_scenario("paper", 0)
+    assert s.name == "paper" and s.script == odv_env.ZPATH_SCRIPT and s.config == odv_env.SimConfig()
+    np.testing.assert_array_equal(s.trajectory().pose, odv_env.zpath().pose)
+    with pytest.raises(ValueError, match="one scenario"):
+        sc.make_scenario("paper", 1)
+
+
+def test_the_same_index_gives_the_same_scenario_and_another_index_another():
+    a, b = sc.make_scenario("train", 12), sc.make_scenario("train", 12)
+    assert a == b and a.name == "train-12"
+    assert sc.make_scenario("train", 13).script != a.script
+    assert sc.make_scenario("test", 0).script != sc.make_scenario("train", 0).script
+
+
+def test_a_generator_picks_an_index_deterministically():
+    a = sc.make_scenario("train", np.random.default_rng(5))
+    b = sc.make_scenario("train", np.random.default_rng(5))
+    assert a == b
+    assert a == sc.make_scenario("train", a.index)  # a random scenario is still "scenario i"
+    t = sc.make_scenario("test", np.random.default_rng(5))
+    assert 0 <= t.index < sc.TEST_SIZE
+
+
+def test_the_test_list_is_fixed_and_indexable():
+    first = sc.test_scenarios(20)
+    assert [s.name for s in first] == [f"test-{i}" for i in range(20)]
+    assert first == [sc.make_scenario("test", i) for i in range(20)]
+    assert len(sc.test_scenarios()) == sc.TEST_SIZE
+    # Pinned: scenario i of test must be the same for everyone, in every release.
+    digest = hashlib.sha256("".join(s.script + repr(s.factors) for s in first[:5]).encode()).hexdigest()
+    assert digest[:16] == PINNED_TEST_DIGEST
+
+
+PINNED_TEST_DIGEST = "e4c48b6bb6918f30"  # sha256 of the first five test scenarios
+
+
+@pytest.mark.parametrize("split,which", [("nope", 0), ("test", sc.TEST_SIZE), ("test", -1), ("train", -3),
+                                         ("train", None), ("train", 1.5), ("train", True)])
+def test_bad_splits_and_indices_get_clear_errors(split, which):
+    with pytest.raises(ValueError, match="split|index"):
+        sc.make_scenario(split, which)
+
+
+@pytest.mark.parametrize("split,indices", [("train", TRAIN_SAMPLE), ("test", range(sc.TEST_SIZE))])
+def test_every_script_is_valid_uses_all_five_commands_and_keeps_to_its_split(split, indices):
+    r = sc.SPLIT_RANGES[split]
+    for i in indices:
+        s = sc.make_scenario(split, i)
+        commands = zc.parse(s.script)
+        assert {c.name for c in commands} == FIVE
+        assert r.n_commands[0] <= len(commands) <= r.n_commands[1]
+        traj = s.trajectory()  # raises if invalid
+        assert r.duration_s[0] - 0.1 <= traj.duration <= r.duration_s[1] + 0.1
+        assert 15.0 - 0.1 <= traj.duration <= 45.0 + 0.1
+        speeds = _speeds(commands)
+        assert min(speeds) >= r.speed_m_s[0] and max(speeds) <= r.speed_m_s[1] + 1e-3
+        for name, factor in s.factors:
+            if name == "sensor_noise":
+                assert r.noise_factor[0] <= factor <= r.noise_factor[1]
+            else:
+                assert r.factor_log[0] <= abs(math.log(factor)) <= r.factor_log[1]
+
+
+def test_train_and_test_ranges_are_disjoint():
+    train, test = sc.SPLIT_RANGES["train"], sc.SPLIT_RANGES["test"]
+    for field in ("n_commands", "duration_s", "speed_m_s", "corner_deg", "radius_m", "travel_spin_deg_s",
+                  "spin_in_place_deg_s", "factor_log", "noise_factor"):
+        a, b = getattr(train, field), getattr(test, field)
+        assert a[1] <= b[0] or b[1] <= a[0], field
+    # and so are the drawn scenarios: no test speed or factor could come from train
+    assert max(max(_speeds(zc.parse(sc.make_scenario("train", i).script))) for i in TRAIN_SAMPLE) < \
+        min(min(_speeds(zc.parse(s.script))) for s in sc.test_scenarios())
+
+
+def test_the_perturbations_reach_the_vehicle():
+    s = sc.make_scenario("test", 4)
+    factors = dict(s.factors)
+    base = odv_env.SimConfig()
+    assert s.config.vehicle.mass_kg == pytest.approx(base.vehicle.mass_kg * factors["mass_kg"])
+    assert s.config.vehicle.drive_mass_kg == pytest.approx(base.vehicle.drive_mass_kg * factors["drive_mass_kg"])
+    assert s.config.wheels.steer_kp_n_m_per_rad == pytest.approx(
+        base.wheels.steer_kp_n_m_per_rad * factors["steer_kp_n_m_per_rad"])
+    assert s.config.sensor.position_noise_m == pytest.approx(base.sensor.position_noise_m * factors["sensor_noise"])
+    assert s.config.outer == base.outer  # the operator's loop is not part of the scenario
+
+
+@pytest.mark.parametrize("split,indices", [("train", range(40)), ("test", range(sc.TEST_SIZE))])
+def test_the_vehicle_stays_finite_and_on_track_on_every_scenario(split, indices):
+    for i in indices:
+        s = sc.make_scenario(split, i)
+        r = odv_env.simulate_pass(s.trajectory(), None, s.config, seed=i)
+        assert np.all(np.isfinite(r.true_pose)) and np.all(np.isfinite(r.u_fb))
+        assert np.max(np.abs(r.error[:, :2])) < 2.0, s.name
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, sc.TRAIN_SIZE - 1))
+def test_any_train_index_gives_a_valid_script(index):
+    s = sc.make_scenario("train", index)
+    assert {c.name for c in zc.parse(s.script)} == FIVE
+    assert 15.0 - 0.1 <= s.trajectory().duration <= 29.0 + 0.1
+
+
+def test_custom_scenarios_and_episode_options():
+    rng = np.random.default_rng(0)
+    custom = sc.Scenario.custom("translate(5,0,1);")
+    assert custom.trajectory().n == 501 and custom.config == odv_env.SimConfig()
+    with pytest.raises(zc.ZCommandError):
+        sc.Scenario.custom("translate(5,0);")
+    with pytest.raises(TypeError):
+        sc.Scenario.custom("translate(5,0,1);", config={"mass": 1})
+    s = sc.episode_scenario("paper", None, None, None, {"split": "test", "scenario": 3}, rng)
+    assert s.name == "test-3"
+    s = sc.episode_scenario("test", 3, None, None, {"script": "translate(5,0,1);"}, rng)
+    assert s.name == "test-3+custom" and s.config == sc.make_scenario("test", 3).config
+    assert sc.episode_scenario("train", None, None, None, None, np.random.default_rng(1)) == \
+        sc.episode_scenario("train", None, None, None, {}, np.random.default_rng(1))
+    with pytest.raises(ValueError, match="unknown reset option"):
+        sc.episode_scenario("paper", None, None, None, {"vehicle": 1}, rng)
+    with pytest.raises(ValueError, match="split"):
+        sc.episode_scenario("paper", None, None, None, {"split": "val"}, rng)
