@@ -131,12 +131,20 @@ class PassStepper:
         if not self.k <= k_end <= self.n:
             raise ValueError(f"k_end must be in [{self.k}, {self.n}], got {k_end}")
         self.u_ff[self.k:k_end] = u_ff[self.k:k_end]
-        o = self._out
-        kernel.advance(self.k, k_end, self.reference, self.reference_velocity, self.u_ff, self.noise,
-                       self.params, self.wheel_pos, self.body, self.wheel, self.pi_integral,
-                       o["true_pose"], o["pose"], o["error"], o["u_fb"], o["command"],
-                       o["wheel_angle"], o["wheel_speed"])
+        kernel.advance(self.k, k_end, *self.kernel_arrays())
         self.k = k_end
+
+    def kernel_arrays(self) -> tuple[np.ndarray, ...]:
+        """The arrays `kernel.advance` takes after (k0, k1), in its order: inputs, state, outputs.
+
+        For a caller that runs the kernel itself from its own jitted code (the per-step
+        environment, where Python-level dispatch per period is what costs): it writes u_ff[k],
+        calls `kernel.advance(k, k + 1, *arrays)` and then sets `self.k = k + 1`.
+        """
+        o = self._out
+        return (self.reference, self.reference_velocity, self.u_ff, self.noise, self.params, self.wheel_pos,
+                self.body, self.wheel, self.pi_integral, o["true_pose"], o["pose"], o["error"], o["u_fb"],
+                o["command"], o["wheel_angle"], o["wheel_speed"])
 
     def step(self, u_ff_k: Sequence[float] | np.ndarray) -> dict[str, np.ndarray]:
         """Run one control period with feedforward u_ff_k; return that period's signals."""
