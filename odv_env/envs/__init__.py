@@ -1,0 +1,34 @@
+"""The Gymnasium environments, registered when ``odv_env`` is imported.
+
+``ODV-ZPath-v0``     one pass of a path per episode; the action is the feedforward of each period
+                     (:mod:`odv_env.envs.zpath`).
+``ODV-ZPathILC-v0``  trial to trial; the action is the next LSI² update's settings (γ, T_L, advance)
+                     and a step is one update plus one whole pass (:mod:`odv_env.envs.zpath_ilc`).
+
+``gymnasium.make("ODV-ZPath-v0")`` works after ``import odv_env``; ``gymnasium.make(
+"odv_env:ODV-ZPath-v0")`` works in a fresh process (Gymnasium imports the module first), which is
+what subprocess vector environments need. Neither id has a TimeLimit: both end their episodes
+themselves (see each module's docstring).
+"""
+
+from __future__ import annotations
+
+from gymnasium.envs.registration import register, registry
+
+ENV_IDS = ("ODV-ZPath-v0", "ODV-ZPathILC-v0")
+_ENTRY_POINTS = {
+    "ODV-ZPath-v0": "odv_env.envs.zpath:ZPathEnv",
+    "ODV-ZPathILC-v0": "odv_env.envs.zpath_ilc:ZPathILCEnv",
+}
+
+
+def register_envs() -> None:
+    """Register both ids (idempotent: a second import or reload does not re-register)."""
+    for env_id in ENV_IDS:
+        if env_id not in registry:
+            register(id=env_id, entry_point=_ENTRY_POINTS[env_id])
+
+
+register_envs()
+
+__all__ = ["ENV_IDS", "register_envs"]
