@@ -209,11 +209,11 @@ class ZPathILCEnv(gym.Env[np.ndarray, np.ndarray]):
         self.noise_seed = int(self.np_random.integers(2**63 - 1))
         self._trial = Trial(self.trajectory, self.scenario.config, seed=self.noise_seed)
         self._u_ff = np.zeros((self.trajectory.n, 3))
-        error, self._u_fb = self._trial(self._u_ff.copy())  # iteration 0: feedback only
+        error, self._u_fb = self._trial(self._u_ff)  # iteration 0: feedback only
         self._first = self._trial.last
         self.iteration = 0
         self._settings_obs = np.zeros(9)
-        diverged, reason = self._diverged(error, self._u_fb, self._u_ff)
+        diverged, reason = self._diverged_pass(error, self._u_fb)
         sigma = self._sigma(error, diverged)
         self.sigmas = [sigma]
         self._update_features(self._u_fb, self._u_ff)
@@ -229,10 +229,10 @@ class ZPathILCEnv(gym.Env[np.ndarray, np.ndarray]):
         settings = self.action_to_settings(action)
         u_ff = np.asarray(settings.law().update(self._u_ff, self._u_fb, dt=self.dt), dtype=float)
         i = self.iteration + 1
-        diverged, reason = self._diverged(None, None, u_ff)
+        diverged, reason = self._diverged_feedforward(u_ff)
         if not diverged:
-            error, u_fb = self._trial(u_ff.copy())
-            diverged, reason = self._diverged(error, u_fb, u_ff)
+            error, u_fb = self._trial(u_ff)  # the pass copies u_ff: the memory stays ours
+            diverged, reason = self._diverged_pass(error, u_fb)
         self.iteration = i
         self._settings_obs = np.concatenate([settings.gamma, settings.t_l, settings.advance]).astype(float)
         previous = self.sigmas[-1]
@@ -346,13 +346,15 @@ class ZPathILCEnv(gym.Env[np.ndarray, np.ndarray]):
 
     # ------------------------------------------------------------------ measurements
 
-    def _diverged(self, error: np.ndarray | None, u_fb: np.ndarray | None, u_ff: np.ndarray) -> tuple[bool, str]:
-        if not np.all(np.isfinite(u_ff)):
+    def _diverged_feedforward(self, u_ff: np.ndarray) -> tuple[bool, str]:
+        largest = np.max(np.abs(u_ff))  # NaN if any entry is NaN
+        if not np.isfinite(largest):
             return True, "non-finite feedforward"
-        if np.max(np.abs(u_ff)) > self.max_u_ff:
+        if largest > self.max_u_ff:
             return True, f"feedforward beyond {self.max_u_ff:g}"
-        if error is None:
-            return False, ""
+        return False, ""
+
+    def _diverged_pass(self, error: np.ndarray, u_fb: np.ndarray) -> tuple[bool, str]:
         if not (np.all(np.isfinite(error)) and np.all(np.isfinite(u_fb))):
             return True, "non-finite error or feedback"
         if np.max(np.abs(error[:, :2])) > self.max_position_error_m:

@@ -345,18 +345,27 @@ def test_make_vec_sync_and_async(mode):
     envs.close()
 
 
-def test_stable_baselines3_subproc_vec_env_with_spawn():
+def _subproc_spawn_run(env_id: str, kwargs: dict) -> None:
     sb3_env_util = pytest.importorskip("stable_baselines3.common.env_util")
     from stable_baselines3.common.vec_env import SubprocVecEnv
 
-    for env_id, kwargs in (("odv_env:ODV-ZPath-v0", {}), ("odv_env:ODV-ZPathILC-v0", {"iterations": 2})):
-        venv = sb3_env_util.make_vec_env(env_id, n_envs=2, seed=0, vec_env_cls=SubprocVecEnv, env_kwargs=kwargs,
-                                         vec_env_kwargs={"start_method": "spawn"})
-        try:
-            obs = venv.reset()
-            assert obs.shape[0] == 2
-            for _ in range(3):
-                obs, reward, done, infos = venv.step(np.stack([venv.action_space.sample() for _ in range(2)]))
-            assert np.all(np.isfinite(obs)) and np.all(np.isfinite(reward))
-        finally:
-            venv.close()
+    # a fresh interpreter per worker: only the "odv_env:" prefix makes the id known there
+    venv = sb3_env_util.make_vec_env(env_id, n_envs=2, seed=0, vec_env_cls=SubprocVecEnv, env_kwargs=kwargs,
+                                     vec_env_kwargs={"start_method": "spawn"})
+    try:
+        obs = venv.reset()
+        assert obs.shape[0] == 2
+        for _ in range(3):
+            obs, reward, done, infos = venv.step(np.stack([venv.action_space.sample() for _ in range(2)]))
+        assert np.all(np.isfinite(obs)) and np.all(np.isfinite(reward))
+    finally:
+        venv.close()
+
+
+def test_stable_baselines3_subproc_vec_env_with_spawn():
+    _subproc_spawn_run("odv_env:ODV-ZPath-v0", {})
+
+
+@pytest.mark.slow
+def test_stable_baselines3_subproc_vec_env_with_spawn_ilc():
+    _subproc_spawn_run("odv_env:ODV-ZPathILC-v0", {"iterations": 2})
