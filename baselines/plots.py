@@ -118,3 +118,19 @@ def schedules_plot(path: Path, schedules: Mapping[str, Sequence[tuple[float, flo
     out = save_figure(fig, path, dpi=110)
     plt.close(fig)
     return out
+
+
+def ratio_curves(path: Path, curves: Mapping[str, np.ndarray], title: str) -> Path:
+    """One panel: a dimensionless learning curve per tuner (e.g. mean over axes of σ_i/σ_0)."""
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    for label, curve in curves.items():
+        ax.plot(np.arange(len(curve)), curve, marker="o", ms=3, label=label)
+    ax.set_yscale("log")
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("mean over axes of σ_i / σ_0")
+    ax.set_title(title)
+    ax.legend(fontsize=8, ncol=2)
+    fig.tight_layout()
+    out = save_figure(fig, path, dpi=110)
+    plt.close(fig)
+    return out

@@ -1,0 +1,228 @@
+"""The benchmark: rule-based against learned tuning of LSI²-ILC, on held-out scenarios.
+
+Rows (tuners), each on the `test` split (scenarios 0..S-1) and on the `paper` split (the Z-path,
+P episodes of fresh sensor noise), every tuner on the same scenarios and noise:
+
+  pi-only        no learning (γ = 0): the feedback-only error, pass after pass
+  pi-ff          PI with the computed-torque feedforward, no learning
+  paper          the paper's fixed rule          adaptive   the paper's heuristics (end of Sec. 3)
+  design         the design procedure (Sec. 3)   best-constant  best constant (γ, T_L) on `train`
+  p-type         the plain update (eq. 3)        rl-<algo>  learned tuners, one model per training seed
+
+Metrics (see `baselines.evaluate`): final_sigma, auc, iterations_to_half (mean, 95 % CI) and
+diverged_share. A rule's interval is over scenarios; a learned tuner's is over training seeds (the
+mean over scenarios for each seed, then a t-interval over the seeds), so that it includes the
+variation between trainings. `comparisons` adds paired differences (learned minus rule, per
+scenario, averaged over seeds) with their intervals: the test of "does it beat the rule".
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Sequence
+
+import gymnasium as gym
+import numpy as np
+
+import ilc
+import odv_env
+from odv_env import OuterLoopParams
+
+from . import plots
+from .evaluate import ENV_ID, ITERATIONS, Episode, best_constant, evaluate, scenario_indices, summarise
+from .io import write_json, write_text
+from .tuners import PolicyTuner, make_schedule_tuner
+
+POLICIES_DIR = Path(__file__).parent / "policies"
+RULES = ("paper", "adaptive", "design", "best-constant", "p-type")
+METRICS = ("final_sigma", "auc", "iterations_to_half")
+
+
+@dataclass
+class BenchmarkConfig:
+    test_scenarios: int = 20
+    paper_episodes: int = 5
+    seed: int = 1000
+    """Noise seeds: episode e uses reset(seed=seed + e); disjoint from training's."""
+    iterations: int = ITERATIONS
+    policies: Path = POLICIES_DIR
+    algos: tuple[str, ...] = ("ppo", "sac")
+    max_seeds: int | None = None
+    best_constant_episodes: int = 8
+    best_constant_cache: Path | None = POLICIES_DIR / "best_constant.json"
+
+    @classmethod
+    def quick(cls, **overrides: Any) -> "BenchmarkConfig":
+        return cls(**{"test_scenarios": 5, "paper_episodes": 2, "max_seeds": 2, **overrides})
+
+
+def pi_ff_episode(split: str, scenario: int, seed: int, iterations: int) -> Episode:
+    """PI with the computed-torque feedforward on the episode's scenario and noise: no learning,
+    so every iteration repeats the pass (σ_0 is the feedback-only pass, as for the others)."""
+    env = gym.make(ENV_ID, split=split, scenario=scenario if split != "paper" else None, iterations=iterations)
+    try:
+        _, info = env.reset(seed=seed)
+        base = env.unwrapped
+        config = base.scenario.config.replace(outer=OuterLoopParams(
+            kp_per_s=base.scenario.config.outer.kp_per_s, ki_per_s2=base.scenario.config.outer.ki_per_s2,
+            computed_torque_ff=True))
+        sigma_ff = [odv_env.simulate_pass(base.trajectory, config=config, seed=[base.noise_seed, i]).sigma()
+                    for i in range(1, iterations + 1)]
+    finally:
+        env.close()
+    first = info["sigma"]
+    rows = [[first["x"], first["y"], first["theta_deg"]]] + [[s["x"], s["y"], s["theta_deg"]] for s in sigma_ff]
+    return Episode("pi-ff", split, scenario, seed, rows)
+
+
+def pi_only_episodes(split: str, episodes: int, seed: int, iterations: int) -> list[Episode]:
+    tuner = make_schedule_tuner("constant:0,0")
+    tuner.name = "pi-only"
+    return evaluate(tuner, split, episodes, seed, iterations)
+
+
+def learned_models(config: BenchmarkConfig) -> dict[str, list[Path]]:
+    """Run folders of the learned tuners: <policies>/<algo>/seed<k>/ with a model.zip."""
+    found = {}
+    for algo in config.algos:
+        runs = sorted((config.policies / algo).glob("seed*/model.zip"))
+        if config.max_seeds is not None:
+            runs = runs[:config.max_seeds]
+        if runs:
+            found[f"rl-{algo}"] = [r.parent for r in runs]
+    return found
+
+
+def _seed_summary(per_seed: list[list[Episode]], iterations: int) -> dict[str, Any]:
+    """A learned tuner's row: means over all episodes, intervals over the per-seed means."""
+    pooled = summarise([e for eps in per_seed for e in eps], iterations)
+    for key in METRICS:
+        means = []
+        for eps in per_seed:
+            values = np.array([e.metrics(iterations)[key] for e in eps])
+            values = values[np.isfinite(values)]
+            if values.size:
+                means.append(values.mean())
+        if len(means) >= 2:
+            mean, ci = ilc.mean_ci(means)
+            pooled[key].update({"ci95": [float(ci[0]), float(ci[1])], "n_seeds": len(means), "ci_over": "seeds"})
+    return pooled
+
+
+def paired(learned: list[list[Episode]], rule: list[Episode], iterations: int, key: str = "final_sigma"
+           ) -> dict[str, Any]:
+    """Learned minus rule, per scenario (learned averaged over seeds); negative = learned better."""
+    rule_values = np.array([e.metrics(iterations)[key] for e in rule])
+    learned_values = np.array([[e.metrics(iterations)[key] for e in eps] for eps in learned]).mean(axis=0)
+    diff = learned_values - rule_values
+    mean, ci = ilc.mean_ci(diff)
+    return {"metric": key, "mean_difference": float(mean), "ci95": [float(ci[0]), float(ci[1])],
+            "learned_better_share": float(np.mean(diff < 0)), "n": int(diff.size),
+            "significant": bool(ci[1] < 0 or ci[0] > 0)}
+
+
+def run_benchmark(config: BenchmarkConfig, log: Any = None) -> dict[str, Any]:
+    """Evaluate every tuner on both splits; returns the JSON document (rows, comparisons, details)."""
+    say = log or (lambda message: None)
+    it = config.iterations
+    splits = {"test": config.test_scenarios, "paper": config.paper_episodes}
+    say(f"benchmark: best constant by grid search on train ({config.best_constant_episodes} scenarios)")
+    best = best_constant(config.best_constant_episodes, seed=0, iterations=it, cache=config.best_constant_cache)
+    best_pair = (best["best"]["gamma"], best["best"]["t_l"])
+    models = learned_models(config)
+    rows, comparisons, curves, schedules = [], [], {}, {}
+    for split, count in splits.items():
+        say(f"benchmark: {split} split, {count} episodes per tuner")
+        results: dict[str, Any] = {
+            "pi-only": pi_only_episodes(split, count, config.seed, it),
+            "pi-ff": [pi_ff_episode(split, index, config.seed + e, it)
+                      for e, index in enumerate(scenario_indices(split, count))],
+        }
+        for name in RULES:
+            results[name] = evaluate(make_schedule_tuner(name, best_pair), split, count, config.seed, it)
+        for name, runs in models.items():
+            results[name] = [evaluate(PolicyTuner.load(run, name), split, count, config.seed, it) for run in runs]
+        for name, result in results.items():
+            learned = name.startswith("rl-")
+            summary = _seed_summary(result, it) if learned else summarise(result, it)
+            episodes = [e for eps in result for e in eps] if learned else result
+            rows.append({"tuner": name, "split": split, **summary, "episodes": len(episodes),
+                         "seeds": len(result) if learned else None})
+            curves[(split, name)] = np.mean([e.ratio_curve(it) for e in episodes], axis=0)
+            if episodes[0].settings:
+                schedules[(split, name)] = [(float(np.mean([np.mean(e.settings[i]["gamma"]) for e in episodes
+                                                             if i < len(e.settings)])),
+                                             float(np.mean([np.mean(e.settings[i]["t_l"]) for e in episodes
+                                                            if i < len(e.settings)])))
+                                            for i in range(it)]
+        for name in models:
+            for rule in ("paper", "best-constant"):
+                for key in ("final_sigma", "auc"):
+                    comparisons.append({"learned": name, "rule": rule, "split": split,
+                                        **paired(results[name], results[rule], it, key)})
+    return {"rows": rows, "comparisons": comparisons, "best_constant": best["best"],
+            "config": {"test_scenarios": config.test_scenarios, "paper_episodes": config.paper_episodes,
+                       "seed": config.seed, "iterations": it,
+                       "models": {k: [str(p) for p in v] for k, v in models.items()}},
+            "_curves": curves, "_schedules": schedules}
+
+
+def _fmt(metric: dict[str, Any]) -> str:
+    if not isinstance(metric, dict) or not math.isfinite(metric.get("mean", math.nan)):
+        return "–"
+    lo, hi = metric["ci95"]
+    if math.isfinite(lo):
+        return f"{metric['mean']:.3f} [{lo:.3f}, {hi:.3f}]"
+    return f"{metric['mean']:.3f}"
+
+
+def markdown(document: dict[str, Any]) -> str:
+    lines = ["| split | tuner | final σ_K/σ_0 [95 % CI] | AUC [95 % CI] | iterations to half [95 % CI] | diverged |",
+             "|---|---|---:|---:|---:|---:|"]
+    for r in document["rows"]:
+        lines.append(f"| {r['split']} | {r['tuner']} | {_fmt(r['final_sigma'])} | {_fmt(r['auc'])} | "
+                     f"{_fmt(r['iterations_to_half'])} | {r['diverged_share']:.0%} |")
+    if document["comparisons"]:
+        lines += ["", "| split | learned − rule | metric | mean difference [95 % CI] | learned better on | significant |",
+                  "|---|---|---|---:|---:|---|"]
+        for c in document["comparisons"]:
+            lines.append(f"| {c['split']} | {c['learned']} − {c['rule']} | {c['metric']} | {c['mean_difference']:+.3f} "
+                         f"[{c['ci95'][0]:+.3f}, {c['ci95'][1]:+.3f}] | {c['learned_better_share']:.0%} of {c['n']} | "
+                         f"{'yes' if c['significant'] else 'no'} |")
+    return "\n".join(lines) + "\n"
+
+
+def csv_text(document: dict[str, Any]) -> str:
+    buffer = io.StringIO()
+    writer = csv.writer(buffer)
+    writer.writerow(["split", "tuner", "episodes", "seeds"] + [f"{m}_{p}" for m in METRICS for p in ("mean", "lo", "hi")]
+                    + ["diverged_share"])
+    for r in document["rows"]:
+        values = []
+        for m in METRICS:
+            values += [r[m]["mean"], *r[m]["ci95"]]
+        writer.writerow([r["split"], r["tuner"], r["episodes"], r["seeds"] or ""] + values + [r["diverged_share"]])
+    return buffer.getvalue()
+
+
+def write_outputs(document: dict[str, Any], out: Path) -> dict[str, Any]:
+    """Write benchmark.json, .md, .csv and the figures; returns the JSON part of the document."""
+    out = Path(out)
+    curves, schedules = document.pop("_curves"), document.pop("_schedules")
+    figures = []
+    for split in ("test", "paper"):
+        split_curves = {name: c for (s, name), c in curves.items() if s == split}
+        figures.append(plots.ratio_curves(out / f"learning_curves_{split}.png", split_curves,
+                                          f"Learning curves, {split} split (mean over episodes)"))
+        split_schedules = {name: v for (s, name), v in schedules.items() if s == split and name != "pi-only"}
+        figures.append(plots.schedules_plot(out / f"schedules_{split}.png", split_schedules,
+                                            f"γ and T_L chosen per iteration (mean over episodes), {split} split"))
+    document["figures"] = [str(f) for f in figures]
+    write_json(out / "benchmark.json", document)
+    write_text(out / "benchmark.md", markdown(document))
+    write_text(out / "benchmark.csv", csv_text(document))
+    return document

@@ -1,0 +1,157 @@
+"""Evaluating tuners: episodes of `ODV-ZPathILC-v0`, their learning-curve metrics, the best constant.
+
+Episode e of an evaluation on split S plays scenario e (for `paper`: the one scenario) with
+`env.reset(seed=seed + e)`, so every tuner meets the same scenarios and the same sensor noise.
+Metrics of one episode (DESIGN.md, "Metrics"), on the per-axis σ relative to iteration 0, averaged
+over the three axes (so a scenario's scale drops out):
+  final_sigma        mean_axes σ_K / σ_0 after K iterations (1 = no better than feedback alone)
+  auc                the mean of that ratio over iterations 1..K (the area under the learning curve)
+  iterations_to_half the first iteration where it is <= 0.5 (NaN if never)
+  diverged           the environment terminated the episode (its σ is then σ_max from there on)
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import gymnasium as gym
+import numpy as np
+
+import ilc
+import odv_env  # noqa: F401  (registers the environment ids)
+
+from .io import write_json
+from .tuners import ScheduleTuner, Tuner, make_schedule_tuner
+
+ENV_ID = "ODV-ZPathILC-v0"
+ITERATIONS = 10
+BEST_CONSTANT_GRID = {"gamma": (0.25, 0.4, 0.55, 0.7, 0.85, 1.0, 1.2), "t_l": (0.145, 0.295, 0.445, 0.745)}
+"""Grid of the `best-constant` search: γ, and T_L in s (filtfilt N = 30, 60, 90, 150), advance 40."""
+
+
+@dataclass
+class Episode:
+    """One tuner's run on one scenario: σ per iteration (x m, y m, θ deg) and the settings chosen."""
+
+    tuner: str
+    split: str
+    scenario: int
+    seed: int
+    sigma: list[list[float]]
+    settings: list[dict[str, Any]] = field(default_factory=list)
+    diverged: bool = False
+    reason: str = ""
+    total_reward: float = 0.0
+
+    def ratio_curve(self, iterations: int) -> np.ndarray:
+        """mean_axes σ_i/σ_0 for i = 0..K (a diverged episode stays at its last value)."""
+        s = np.asarray(self.sigma, dtype=float)
+        ratio = np.mean(s / s[0], axis=1)
+        if len(ratio) < iterations + 1:
+            ratio = np.concatenate([ratio, np.full(iterations + 1 - len(ratio), ratio[-1])])
+        return ratio
+
+    def metrics(self, iterations: int) -> dict[str, float]:
+        ratio = self.ratio_curve(iterations)
+        half = np.nonzero(ratio[1:] <= 0.5)[0]
+        return {"final_sigma": float(ratio[-1]), "auc": float(np.mean(ratio[1:])),
+                "iterations_to_half": float(half[0] + 1) if half.size else math.nan,
+                "diverged": float(self.diverged)}
+
+
+def _sigma_row(info: dict[str, Any]) -> list[float]:
+    s = info["sigma"]
+    return [s["x"], s["y"], s["theta_deg"]]
+
+
+def run_episode(tuner: Tuner, split: str, scenario: int, seed: int, iterations: int = ITERATIONS,
+                env_kwargs: dict[str, Any] | None = None) -> Episode:
+    """Play one episode of the trial-to-trial environment with `tuner` choosing every update."""
+    kwargs = {**tuner.env_kwargs, **(env_kwargs or {})}
+    env = gym.make(ENV_ID, split=split, scenario=scenario if split != "paper" else None, iterations=iterations,
+                   **kwargs)
+    try:
+        observation, info = env.reset(seed=seed)
+        tuner.reset()
+        episode = Episode(tuner.name, split, scenario, seed, [_sigma_row(info)])
+        done = False
+        while not done:
+            action = tuner.act(observation, env)
+            observation, reward, terminated, truncated, info = env.step(action)
+            episode.sigma.append(_sigma_row(info))
+            episode.settings.append(info["settings"])
+            episode.total_reward += float(reward)
+            done = terminated or truncated
+        episode.diverged, episode.reason = bool(info["diverged"]), info["reason"]
+        return episode
+    finally:
+        env.close()
+
+
+def scenario_indices(split: str, episodes: int) -> list[int]:
+    return [0] * episodes if split == "paper" else list(range(episodes))
+
+
+def evaluate(tuner: Tuner, split: str, episodes: int, seed: int = 0, iterations: int = ITERATIONS) -> list[Episode]:
+    """`episodes` episodes: scenario e of the split (the paper split repeats its one scenario with
+    fresh noise), noise from reset(seed=seed + e)."""
+    return [run_episode(tuner, split, index, seed + e, iterations)
+            for e, index in enumerate(scenario_indices(split, episodes))]
+
+
+def summarise(episodes: Sequence[Episode], iterations: int = ITERATIONS) -> dict[str, Any]:
+    """Mean and 95 % t-interval of each metric over the episodes (NaNs left out of iterations_to_half)."""
+    table = {key: np.array([e.metrics(iterations)[key] for e in episodes]) for key in
+             ("final_sigma", "auc", "iterations_to_half", "diverged")}
+    out: dict[str, Any] = {}
+    for key, values in table.items():
+        if key == "diverged":
+            out["diverged_share"] = float(np.mean(values))
+            continue
+        finite = values[np.isfinite(values)]
+        mean, ci = ilc.mean_ci(finite) if finite.size else (math.nan, (math.nan, math.nan))
+        out[key] = {"mean": float(mean), "ci95": [float(ci[0]), float(ci[1])], "n": int(finite.size)}
+        if key == "iterations_to_half":
+            out[key]["never_share"] = float(np.mean(~np.isfinite(values)))
+    return out
+
+
+def best_constant(episodes: int = 8, seed: int = 0, iterations: int = ITERATIONS,
+                  grid: dict[str, Sequence[float]] | None = None, cache: str | Path | None = None) -> dict[str, Any]:
+    """Grid search of a constant (γ, T_L) on the `train` split, scored by the mean AUC.
+
+    Uses train scenarios 0..episodes-1 (never `test`). With `cache`, a previous result for the same
+    grid, episodes and seed is read from there instead of recomputed, and a new one is written.
+    """
+    grid = grid or BEST_CONSTANT_GRID
+    key = {"grid": {k: list(v) for k, v in grid.items()}, "episodes": episodes, "seed": seed, "iterations": iterations}
+    if cache is not None and Path(cache).exists():
+        import json
+
+        cached = json.loads(Path(cache).read_text())
+        if cached.get("key") == key:
+            return cached
+    scores = []
+    for gamma, t_l in itertools.product(grid["gamma"], grid["t_l"]):
+        tuner = make_schedule_tuner(f"constant:{gamma},{t_l}")
+        summary = summarise(evaluate(tuner, "train", episodes, seed, iterations), iterations)
+        scores.append({"gamma": gamma, "t_l": t_l, "auc": summary["auc"]["mean"],
+                       "final_sigma": summary["final_sigma"]["mean"], "diverged_share": summary["diverged_share"]})
+    # Divergence disqualifies; among the rest the lowest AUC wins.
+    best = min(scores, key=lambda s: (s["diverged_share"] > 0, s["auc"]))
+    result = {"key": key, "best": {"gamma": best["gamma"], "t_l": best["t_l"]}, "scores": scores}
+    if cache is not None:
+        write_json(cache, result)
+    return result
+
+
+def episodes_to_json(episodes: Sequence[Episode]) -> list[dict[str, Any]]:
+    return [asdict(e) for e in episodes]
+
+
+def is_rule(tuner: Tuner) -> bool:
+    return isinstance(tuner, ScheduleTuner)

@@ -1,0 +1,182 @@
+"""Tuners: whatever chooses the next LSI² settings (γ, T_L, advance) in the trial-to-trial environment.
+
+Every tuner is driven the same way, through `ODV-ZPathILC-v0` episodes (see `baselines.evaluate`),
+so that all of them meet the same scenarios, the same sensor noise and the same divergence rules:
+
+* rule-based tuners wrap an `ilc` schedule (`ScheduleTuner`): before each step it rebuilds the
+  `ilc` history from the passes the environment has run and turns the schedule's settings into an
+  action with `settings_to_action`. They run on a *wide* variant of the environment (per-axis
+  settings, learned advance, T_L up to `RULE_T_L_MAX_S`) so that any rule's settings can be
+  expressed; the passes are the same as in the default variant, only the action is richer;
+* learned tuners (`PolicyTuner`) are stable-baselines3 models, run on the environment variant they
+  were trained on (its kwargs are in the run's config.json), with their VecNormalize statistics.
+
+Tuner specs (`make_tuner`): `paper`, `adaptive`, `design`, `p-type`, `constant:GAMMA,T_L`,
+`best-constant` (looked up or grid-searched on `train`, see `baselines.evaluate.best_constant`),
+or the path of a trained model (a run folder or its model.zip).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+import ilc
+
+PAPER_ADVANCE = 40
+FILTER = "filtfilt"
+PASSES = 2
+RULE_T_L_MAX_S = 5.0
+"""Largest T_L a rule may choose (the design procedure's eq. (14) asks for seconds on the Z-path)."""
+RULE_ENV_KWARGS: dict[str, Any] = {"per_axis": True, "learn_advance": True, "t_l_range": (0.0, RULE_T_L_MAX_S),
+                                   "advance_range": (0, 100)}
+"""The environment variant rule-based tuners run on (same passes, a richer action)."""
+
+
+class Tuner(Protocol):
+    name: str
+    env_kwargs: dict[str, Any]
+
+    def reset(self) -> None: ...
+
+    def act(self, observation: np.ndarray, env: Any) -> np.ndarray: ...
+
+
+@dataclass
+class ScheduleTuner:
+    """An `ilc` schedule as a tuner: history from the environment's passes, settings to an action."""
+
+    name: str
+    schedule: ilc.Schedule
+    env_kwargs: dict[str, Any] = field(default_factory=lambda: dict(RULE_ENV_KWARGS))
+    records: list[ilc.IterationRecord] = field(default_factory=list)
+    applied: ilc.Settings | None = None
+    """The settings the environment applied last (T_L snapped to its grid), recorded with the pass."""
+
+    def reset(self) -> None:
+        self.records, self.applied = [], None
+
+    def act(self, observation: np.ndarray, env: Any) -> np.ndarray:
+        base = env.unwrapped
+        result = base.pass_result()
+        self.records.append(ilc.IterationRecord.from_trial(len(self.records), self.applied, result.u_ff,
+                                                           result.u_fb, result.error, base.dt))
+        chosen = self.schedule.next_settings(self.records)
+        passes = chosen.passes or ilc.laws.default_passes(chosen.filter)
+        if chosen.filter != base.filter or passes != base.passes:
+            raise ValueError(f"{self.name}: the schedule asks for filter {chosen.filter!r} x{passes}, "
+                             f"the environment runs {base.filter!r} x{base.passes}")
+        action = base.settings_to_action(chosen.gamma, np.clip(chosen.t_l, *base.t_l_range), chosen.advance)
+        self.applied = base.action_to_settings(action)
+        return action
+
+
+@dataclass
+class PolicyTuner:
+    """A trained stable-baselines3 model (with its VecNormalize statistics, if any)."""
+
+    name: str
+    model: Any
+    obs_rms: Any = None
+    clip_obs: float = 10.0
+    epsilon: float = 1e-8
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+
+    def reset(self) -> None:
+        pass
+
+    def act(self, observation: np.ndarray, env: Any) -> np.ndarray:
+        obs = np.asarray(observation, dtype=np.float64)
+        if self.obs_rms is not None:  # as VecNormalize.normalize_obs does
+            obs = np.clip((obs - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon),
+                          -self.clip_obs, self.clip_obs)
+        action, _ = self.model.predict(obs.astype(np.float32), deterministic=True)
+        return np.clip(action, -1.0, 1.0)
+
+    @classmethod
+    def load(cls, path: str | Path, name: str | None = None) -> "PolicyTuner":
+        """Load from a run folder (model.zip, vecnormalize.pkl, config.json) or a model .zip path."""
+        import pickle
+
+        from .train import algorithms
+
+        path = Path(path)
+        folder, model_file = (path, path / "model.zip") if path.is_dir() else (path.parent, path)
+        if not model_file.exists():
+            raise FileNotFoundError(f"no trained model at {model_file}")
+        config_file = folder / "config.json"
+        config = json.loads(config_file.read_text()) if config_file.exists() else {}
+        algo = config.get("algo")
+        algos = algorithms()
+        if algo not in algos:
+            raise ValueError(f"{config_file} does not name a known algorithm ({sorted(algos)}); got {algo!r}")
+        model = algos[algo].load(model_file, device="cpu")
+        stats_file = folder / ("best_vecnormalize.pkl" if model_file.name == "best_model.zip" else "vecnormalize.pkl")
+        obs_rms, clip_obs, epsilon = None, 10.0, 1e-8
+        if stats_file.exists():
+            with stats_file.open("rb") as f:
+                stats = pickle.load(f)
+            if getattr(stats, "norm_obs", False):
+                obs_rms, clip_obs, epsilon = stats.obs_rms, stats.clip_obs, stats.epsilon
+        env_kwargs = {k: v for k, v in config.get("env_kwargs", {}).items() if k not in ("split", "scenario")}
+        return cls(name or f"rl-{algo}", model, obs_rms, clip_obs, epsilon, env_kwargs)
+
+
+def paper_rule() -> ilc.Schedule:
+    return ilc.PaperRule(advance=PAPER_ADVANCE, passes=PASSES)
+
+
+def make_schedule_tuner(spec: str, best_constant: tuple[float, float] | None = None) -> ScheduleTuner:
+    """The rule-based tuners by name (all realise LSI² as the paper did: filtfilt twice)."""
+    common = {"filter": FILTER, "passes": PASSES}
+    if spec == "paper":
+        return ScheduleTuner("paper", paper_rule())
+    if spec == "adaptive":
+        return ScheduleTuner("adaptive", ilc.AdaptiveRule(advance=PAPER_ADVANCE, **common))
+    if spec == "design":
+        return ScheduleTuner("design", ilc.DesignRule(advance=PAPER_ADVANCE, **common))
+    if spec == "p-type":
+        # The plain update (eq. 3): T_L = 0 and no advance, γ as in the paper's rule.
+        return ScheduleTuner("p-type", _PlainUpdate())
+    if spec.startswith("constant:"):
+        gamma, t_l = _pair(spec)
+        return ScheduleTuner(f"constant:{gamma:g},{t_l:g}", ilc.ConstantRule(gamma, t_l, PAPER_ADVANCE, **common))
+    if spec == "best-constant":
+        if best_constant is None:
+            raise ValueError("best-constant needs the grid-search result (baselines.evaluate.best_constant)")
+        gamma, t_l = best_constant
+        return ScheduleTuner("best-constant", ilc.ConstantRule(gamma, t_l, PAPER_ADVANCE, **common))
+    raise ValueError(f"unknown tuner {spec!r}: expected paper, adaptive, design, p-type, constant:GAMMA,T_L, "
+                     "best-constant or the path of a trained model")
+
+
+@dataclass(frozen=True)
+class _PlainUpdate:
+    """γ 0.5 then 0.25 with T_L = 0 and no advance (with T_L = 0 the LSI² filter is the identity)."""
+
+    def next_settings(self, history: Any) -> ilc.Settings:
+        gamma = 0.5 if len(history) == 1 else 0.25
+        return ilc.Settings(gamma, 0.0, 0, FILTER, PASSES)
+
+
+def _pair(spec: str) -> tuple[float, float]:
+    try:
+        gamma, t_l = (float(v) for v in spec.split(":", 1)[1].split(","))
+    except ValueError:
+        raise ValueError(f"constant tuner must be 'constant:GAMMA,T_L' (T_L in seconds), got {spec!r}") from None
+    if not (math.isfinite(gamma) and math.isfinite(t_l) and gamma >= 0 and t_l >= 0):
+        raise ValueError(f"constant tuner needs finite GAMMA >= 0 and T_L >= 0 s, got {spec!r}")
+    return gamma, t_l
+
+
+def make_tuner(spec: str, best_constant: tuple[float, float] | None = None) -> Tuner:
+    """A tuner from its spec: a rule's name, `constant:GAMMA,T_L`, `best-constant`, or a model's path."""
+    path = Path(spec)
+    if spec.endswith(".zip") or path.is_dir():
+        return PolicyTuner.load(path)
+    return make_schedule_tuner(spec, best_constant)
