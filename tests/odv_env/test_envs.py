@@ -46,6 +46,8 @@ def test_check_env_passes_with_warnings_as_errors(env_id, kwargs):
 
 def test_every_registered_id_is_covered_and_makes_through_the_module_prefix():
     assert set(ENV_IDS) == {ZPATH, ILC} and all(i in gym.registry for i in ENV_IDS)
+    assert type(gym.make(ZPATH).unwrapped) is odv_env.ZPathEnv
+    assert type(gym.make(ILC).unwrapped) is odv_env.ZPathILCEnv
     code = ("import gymnasium as gym, numpy as np\n"
             "env = gym.make('odv_env:ODV-ZPath-v0'); env.reset(seed=0); env.step(np.zeros(3, np.float32))\n"
             "env = gym.make('odv_env:ODV-ZPathILC-v0', iterations=1); env.reset(seed=0)\n"
