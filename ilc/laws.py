@@ -77,6 +77,12 @@ class _AdvancedUpdate:
     def _post(self, u_next: np.ndarray, j: int, n_axes: int, dt: float) -> np.ndarray:
         return u_next
 
+    def _learn_key(self, j: int, n_axes: int) -> float | None:
+        """Axes with the same key share their learning filter, so they are filtered in one call
+        (``_learn`` gets the columns ``(n, k)`` and the first axis's index)."""
+        t_l = getattr(self, "t_l", None)
+        return None if t_l is None else float(per_axis(t_l, n_axes, "t_l")[j])
+
     def update(self, u_ff: ArrayLike, u_fb: ArrayLike, dt: float = 0.01) -> np.ndarray:
         """Next feedforward from this trial's ``u_ff`` and ``u_fb`` (same shape); returns a new array."""
         dt = check_dt(dt)
@@ -87,10 +93,15 @@ class _AdvancedUpdate:
         n_axes = ff.shape[1]
         gamma = per_axis(self.gamma, n_axes, "gamma")
         steps = per_axis(self.advance, n_axes, "advance").astype(int)
+        groups: dict[float | None, list[int]] = {}
+        for j in range(n_axes):
+            groups.setdefault(self._learn_key(j, n_axes), []).append(j)
+        learned = np.empty_like(fb)
+        for axes in groups.values():
+            learned[:, axes] = self._learn(fb[:, axes], axes[0], n_axes, dt)
         out = np.empty_like(ff)
         for j in range(n_axes):
-            learned = advance(self._learn(fb[:, j], j, n_axes, dt), int(steps[j]))
-            out[:, j] = self._post(ff[:, j] + gamma[j] * learned, j, n_axes, dt)
+            out[:, j] = self._post(ff[:, j] + gamma[j] * advance(learned[:, j], int(steps[j])), j, n_axes, dt)
         return out.reshape(shape)
 
 
