@@ -125,13 +125,14 @@ def paired(learned: list[list[Episode]], rule: list[Episode], iterations: int, k
             "significant": bool(ci[1] < 0 or ci[0] > 0)}
 
 
-def run_benchmark(config: BenchmarkConfig, log: Any = None) -> dict[str, Any]:
+def run_benchmark(config: BenchmarkConfig, log: Any = None, out: Path | None = None) -> dict[str, Any]:
     """Evaluate every tuner on both splits; returns the JSON document (rows, comparisons, details)."""
     say = log or (lambda message: None)
     it = config.iterations
     splits = {"test": config.test_scenarios, "paper": config.paper_episodes}
     say(f"benchmark: best constant by grid search on train ({config.best_constant_episodes} scenarios)")
-    best = best_constant(config.best_constant_episodes, seed=0, iterations=it, cache=config.best_constant_cache)
+    best = best_constant(config.best_constant_episodes, seed=0, iterations=it, cache=config.best_constant_cache,
+                         write_to=None if out is None else Path(out) / "best_constant.json")
     best_pair = (best["best"]["gamma"], best["best"]["t_l"])
     models = learned_models(config)
     rows, comparisons, curves, schedules = [], [], {}, {}

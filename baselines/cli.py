@@ -89,7 +89,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
                                    "seed": args.seed, "policies": args.policies and Path(args.policies),
                                    "max_seeds": args.max_seeds}.items() if v is not None}
     config = make(**overrides)
-    document = benchmark.write_outputs(benchmark.run_benchmark(config, log=_log), Path(args.out))
+    document = benchmark.write_outputs(benchmark.run_benchmark(config, log=_log, out=Path(args.out)), Path(args.out))
     _log(f"benchmark: wrote {args.out}/benchmark.json, .md, .csv and {len(document['figures'])} figures")
     _emit(args, document, benchmark.markdown(document))
     return 0

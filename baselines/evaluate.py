@@ -121,11 +121,13 @@ def summarise(episodes: Sequence[Episode], iterations: int = ITERATIONS) -> dict
 
 
 def best_constant(episodes: int = 8, seed: int = 0, iterations: int = ITERATIONS,
-                  grid: dict[str, Sequence[float]] | None = None, cache: str | Path | None = None) -> dict[str, Any]:
+                  grid: dict[str, Sequence[float]] | None = None, cache: str | Path | None = None,
+                  write_to: str | Path | None = None) -> dict[str, Any]:
     """Grid search of a constant (γ, T_L) on the `train` split, scored by the mean AUC.
 
     Uses train scenarios 0..episodes-1 (never `test`). With `cache`, a previous result for the same
-    grid, episodes and seed is read from there instead of recomputed, and a new one is written.
+    grid, episodes, seed and K is read from there instead of recomputed (the repository ships one,
+    `baselines/policies/best_constant.json`); the result is written to `write_to` if given.
     """
     grid = grid or BEST_CONSTANT_GRID
     key = {"grid": {k: list(v) for k, v in grid.items()}, "episodes": episodes, "seed": seed, "iterations": iterations}
@@ -134,6 +136,8 @@ def best_constant(episodes: int = 8, seed: int = 0, iterations: int = ITERATIONS
 
         cached = json.loads(Path(cache).read_text())
         if cached.get("key") == key:
+            if write_to is not None:
+                write_json(write_to, cached)
             return cached
     scores = []
     for gamma, t_l in itertools.product(grid["gamma"], grid["t_l"]):
@@ -144,8 +148,8 @@ def best_constant(episodes: int = 8, seed: int = 0, iterations: int = ITERATIONS
     # Divergence disqualifies; among the rest the lowest AUC wins.
     best = min(scores, key=lambda s: (s["diverged_share"] > 0, s["auc"]))
     result = {"key": key, "best": {"gamma": best["gamma"], "t_l": best["t_l"]}, "scores": scores}
-    if cache is not None:
-        write_json(cache, result)
+    if write_to is not None:
+        write_json(write_to, result)
     return result
 
 

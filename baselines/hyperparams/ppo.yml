@@ -3,15 +3,15 @@
 # reads it too. An episode is 10 ILC iterations, so rollouts are short and the discount is low.
 ODV-ZPathILC-v0:
   n_envs: 2
-  n_timesteps: !!float 2e4
+  n_timesteps: !!float 4e4
   policy: 'MlpPolicy'
   normalize: "{'norm_obs': True, 'norm_reward': False}"
-  n_steps: 128
-  batch_size: 64
+  n_steps: 256
+  batch_size: 128
   n_epochs: 10
   gamma: 0.9
   gae_lambda: 0.95
-  learning_rate: !!float 3e-4
+  learning_rate: !!float 2e-4
   ent_coef: 0.0
   clip_range: 0.2
   policy_kwargs: "dict(net_arch=[64, 64], log_std_init=-0.5)"

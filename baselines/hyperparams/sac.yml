@@ -1,7 +1,7 @@
 # SAC on the trial-to-trial environment, in rl-baselines3-zoo's format (keyed by env id).
 ODV-ZPathILC-v0:
   n_envs: 2
-  n_timesteps: !!float 1e4
+  n_timesteps: !!float 1.5e4
   policy: 'MlpPolicy'
   normalize: "{'norm_obs': True, 'norm_reward': False}"
   learning_rate: !!float 1e-3

@@ -1,0 +1,150 @@
+"""Learned tuners: a training smoke run, seeding, resume, evaluation, and the quick benchmark."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from baselines import benchmark, cli, evaluate, train, tuners  # noqa: E402
+
+TINY = {"n_steps": 32, "batch_size": 32, "n_epochs": 2}
+
+
+def _tiny_config(out, seed=0, total=64, algo="ppo", **kwargs):
+    hyperparams = train.load_hyperparams(algo, "ODV-ZPathILC-v0")
+    if algo == "ppo":
+        hyperparams.update(TINY)
+    else:
+        hyperparams.update({"learning_starts": 16, "batch_size": 16, "buffer_size": 1000})
+    return train.TrainConfig(algo=algo, total_timesteps=total, seed=seed, n_envs=1, out=str(out), vec_env="dummy",
+                             eval_freq=10_000, n_eval_episodes=1, checkpoint_freq=32, hyperparams=hyperparams,
+                             **kwargs)
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ppo")
+    summary = train.train(_tiny_config(out), progress_bar=False)
+    return out, summary
+
+
+def test_training_writes_model_statistics_config_and_checkpoints(trained):
+    out, summary = trained
+    assert summary["num_timesteps"] == 64
+    for name in ("model.zip", "vecnormalize.pkl", "config.json", "summary.json", "checkpoints/latest.json"):
+        assert (out / name).exists(), name
+    config = json.loads((out / "config.json").read_text())
+    assert config["seed"] == 0 and config["algo"] == "ppo" and config["hyperparams"]["n_steps"] == 32
+    assert any((out / "tb").iterdir())
+
+
+def test_a_trained_model_loads_and_evaluates(trained):
+    out, _ = trained
+    tuner = tuners.make_tuner(str(out))
+    assert tuner.name == "rl-ppo"
+    episodes = evaluate.evaluate(tuner, "test", 1, seed=5, iterations=3)
+    assert len(episodes[0].sigma) == 4 and np.all(np.isfinite(episodes[0].sigma))
+
+
+def _first_actions(out):
+    tuner = tuners.PolicyTuner.load(out)
+    episode = evaluate.run_episode(tuner, "paper", 0, seed=3, iterations=3)
+    return [s["gamma"] for s in episode.settings]
+
+
+def test_same_seed_same_first_actions(tmp_path, trained):
+    out, _ = trained
+    again = tmp_path / "again"
+    train.train(_tiny_config(again), progress_bar=False)
+    assert _first_actions(out) == _first_actions(again)
+
+
+def test_resume_continues_the_step_count(tmp_path):
+    out = tmp_path / "run"
+    train.train(_tiny_config(out, total=64), progress_bar=False)
+    assert train.latest_checkpoint(out)["num_timesteps"] == 64
+    summary = train.train(_tiny_config(out, total=128), resume=True, progress_bar=False)
+    assert summary["resumed_from"] == 64
+    assert summary["num_timesteps"] == 128 and summary["steps_this_run"] == 64
+
+
+def test_an_interrupted_run_resumes_from_its_last_checkpoint(tmp_path, monkeypatch):
+    out = tmp_path / "run"
+    config = _tiny_config(out, total=256)
+    real_learn = None
+
+    def interrupting_learn(self, total_timesteps, callback=None, **kwargs):
+        # Learn 96 steps (checkpoints at 32, 64, 96), then the user presses Ctrl-C.
+        real_learn(self, 96, callback=callback, **kwargs)
+        raise KeyboardInterrupt
+
+    from stable_baselines3 import PPO
+
+    real_learn = PPO.learn
+    monkeypatch.setattr(PPO, "learn", interrupting_learn)
+    with pytest.raises(KeyboardInterrupt):
+        train.train(config, progress_bar=False)
+    monkeypatch.undo()
+    assert train.latest_checkpoint(out)["num_timesteps"] == 96
+    summary = train.train(_tiny_config(out, total=256), resume=True, progress_bar=False)
+    assert summary["resumed_from"] == 96 and summary["num_timesteps"] == 256
+
+
+def test_sac_trains_and_saves_its_replay_buffer(tmp_path):
+    out = tmp_path / "sac"
+    train.train(_tiny_config(out, total=48, algo="sac"), progress_bar=False)
+    latest = train.latest_checkpoint(out)
+    assert (out / "checkpoints" / latest["replay_buffer"]).exists()
+
+
+def test_quick_benchmark_on_two_scenarios_has_every_row(tmp_path, trained, capsys):
+    out, _ = trained
+    policies = tmp_path / "policies"
+    (policies / "ppo").mkdir(parents=True)
+    (policies / "ppo" / "seed0").symlink_to(out, target_is_directory=True)
+    (policies / "ppo" / "seed1").symlink_to(out, target_is_directory=True)
+    code = cli.main(["benchmark", "--quick", "--scenarios", "2", "--paper-episodes", "2", "--policies", str(policies),
+                     "--out", str(tmp_path / "bench"), "--json"])
+    assert code == 0
+    document = json.loads(capsys.readouterr().out)
+    names = {(r["split"], r["tuner"]) for r in document["rows"]}
+    for split in ("test", "paper"):
+        for tuner in ("pi-only", "pi-ff", "paper", "adaptive", "design", "best-constant", "p-type", "rl-ppo"):
+            assert (split, tuner) in names
+    for row in document["rows"]:
+        assert set(row) >= {"tuner", "split", "final_sigma", "auc", "iterations_to_half", "diverged_share"}
+        assert set(row["final_sigma"]) >= {"mean", "ci95"}
+    for name in ("benchmark.md", "benchmark.csv", "learning_curves_test.png", "schedules_test.png"):
+        assert (tmp_path / "bench" / name).stat().st_size > 0
+
+
+def test_evaluate_cli_prints_json(capsys):
+    assert cli.main(["evaluate", "--tuner", "constant:0.5,0.295", "--split", "paper", "--episodes", "1",
+                     "--iterations", "2", "--json"]) == 0
+    document = json.loads(capsys.readouterr().out)
+    assert document["tuner"] == "constant:0.5,0.295" and len(document["episodes"][0]["sigma"]) == 3
+
+
+def test_bad_tuner_specs_get_clear_errors():
+    with pytest.raises(ValueError, match="unknown tuner 'fancy'"):
+        tuners.make_tuner("fancy")
+    with pytest.raises(ValueError, match="constant:GAMMA,T_L"):
+        tuners.make_tuner("constant:0.5")
+    with pytest.raises(ValueError, match="finite GAMMA >= 0"):
+        tuners.make_tuner("constant:nan,0.2")
+
+
+@pytest.mark.benchmark
+def test_the_shipped_learned_tuner_is_not_worse_than_the_paper_rule_on_the_paper_split(tmp_path):
+    config = benchmark.BenchmarkConfig(test_scenarios=2, paper_episodes=5)
+    document = benchmark.run_benchmark(config)
+    rows = {(r["split"], r["tuner"]): r for r in document["rows"]}
+    assert ("paper", "rl-ppo") in rows, "no shipped PPO policy found"
+    assert rows[("paper", "rl-ppo")]["final_sigma"]["mean"] <= rows[("paper", "paper")]["final_sigma"]["mean"]
+    for split in ("test", "paper"):
+        for tuner in ("pi-only", "pi-ff", "paper", "adaptive", "design", "best-constant", "p-type", "rl-ppo", "rl-sac"):
+            assert (split, tuner) in rows
