@@ -22,6 +22,14 @@ from .io import save_figure  # noqa: E402
 AXES = ("x [m]", "y [m]", "θ [deg]")
 
 
+def _finish(fig: plt.Figure, path: Path) -> Path:
+    """Lay out, save atomically, close."""
+    fig.tight_layout()
+    out = save_figure(fig, path, dpi=110)
+    plt.close(fig)
+    return out
+
+
 def _error_columns(result: PassResult) -> np.ndarray:
     e = result.error.copy()
     e[:, 2] = np.degrees(e[:, 2])
@@ -38,10 +46,7 @@ def filter_responses(path: Path, omega: np.ndarray, responses: Mapping[str, np.n
     ax.set_ylabel("magnitude")
     ax.set_title(f"Local integration responses, T_L = {t_l:g} s (paper Fig. 2)")
     ax.legend()
-    fig.tight_layout()
-    out = save_figure(fig, path, dpi=110)
-    plt.close(fig)
-    return out
+    return _finish(fig, path)
 
 
 def path_plot(path: Path, passes: Mapping[str, PassResult]) -> Path:
@@ -56,10 +61,7 @@ def path_plot(path: Path, passes: Mapping[str, PassResult]) -> Path:
     ax.set_ylabel("y [m]")
     ax.set_title("Z-path (paper Fig. 5)")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    out = save_figure(fig, path, dpi=110)
-    plt.close(fig)
-    return out
+    return _finish(fig, path)
 
 
 def error_plot(path: Path, result: PassResult, title: str) -> Path:
@@ -73,10 +75,7 @@ def error_plot(path: Path, result: PassResult, title: str) -> Path:
             ax.axvline(corner, color="0.7", lw=0.6, ls=":")
     axes[-1].set_xlabel("t [s]")
     axes[0].set_title(title)
-    fig.tight_layout()
-    out = save_figure(fig, path, dpi=110)
-    plt.close(fig)
-    return out
+    return _finish(fig, path)
 
 
 def learning_curves(path: Path, curves: Mapping[str, np.ndarray], title: str,
@@ -94,10 +93,7 @@ def learning_curves(path: Path, curves: Mapping[str, np.ndarray], title: str,
             ax.set_yscale("log")
     axes[0].legend(fontsize=8)
     fig.suptitle(title)
-    fig.tight_layout()
-    out = save_figure(fig, path, dpi=110)
-    plt.close(fig)
-    return out
+    return _finish(fig, path)
 
 
 def schedules_plot(path: Path, schedules: Mapping[str, Sequence[tuple[float, float]]], title: str) -> Path:
@@ -114,10 +110,7 @@ def schedules_plot(path: Path, schedules: Mapping[str, Sequence[tuple[float, flo
         ax.set_xlabel("iteration")
     axes[0].legend(fontsize=8)
     fig.suptitle(title)
-    fig.tight_layout()
-    out = save_figure(fig, path, dpi=110)
-    plt.close(fig)
-    return out
+    return _finish(fig, path)
 
 
 def ratio_curves(path: Path, curves: Mapping[str, np.ndarray], title: str) -> Path:
@@ -130,7 +123,4 @@ def ratio_curves(path: Path, curves: Mapping[str, np.ndarray], title: str) -> Pa
     ax.set_ylabel("mean over axes of σ_i / σ_0")
     ax.set_title(title)
     ax.legend(fontsize=8, ncol=2)
-    fig.tight_layout()
-    out = save_figure(fig, path, dpi=110)
-    plt.close(fig)
-    return out
+    return _finish(fig, path)
