@@ -36,6 +36,11 @@ import yaml
 from .io import atomic_path, write_json
 
 HYPERPARAMS_DIR = Path(__file__).parent / "hyperparams"
+LEARNED_T_L_RANGE_S = (0.1, 1.0)
+"""T_L range [s] of the learned tuners' action (the environment's default is [0, 1] s). Why not 0:
+on `train` a small T_L (the plain update at 0) learns as fast as any setting, so PPO learned
+T_L -> 0 there; on `test` and `paper`, with their sharper corners, T_L <= 0.05 s diverges or
+stalls (README, "Learned tuning"). The paper's own rule, eq. (14), forbids T_L = 0 too."""
 ZOO_KEYS = ("n_envs", "n_timesteps", "policy", "normalize", "policy_kwargs", "env_wrapper", "frame_stack",
             "callback", "normalize_kwargs")
 
@@ -90,8 +95,8 @@ class TrainConfig:
     n_envs: int | None = None
     out: str = "runs/ppo"
     hyperparams_file: str | None = None
-    env_kwargs: dict[str, Any] = field(default_factory=lambda: {"split": "train"})
-    eval_env_kwargs: dict[str, Any] = field(default_factory=lambda: {"split": "test"})
+    env_kwargs: dict[str, Any] = field(default_factory=lambda: {"split": "train", "t_l_range": LEARNED_T_L_RANGE_S})
+    eval_env_kwargs: dict[str, Any] = field(default_factory=lambda: {"split": "test", "t_l_range": LEARNED_T_L_RANGE_S})
     eval_freq: int = 2000
     n_eval_episodes: int = 10
     checkpoint_freq: int = 2000
