@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Set-up and entry point: `bash run.sh main` runs the main job, `bash run.sh test` the tests.
+# Set-up and entry point: `bash run.sh main` runs the main job (the paper reproduction, then the
+# rule-based against learned benchmark on the shipped policies), `bash run.sh test` the tests.
 # Either one creates the virtual environment (.venv, or $VENV) and installs the project into it
 # the first time (torch's CPU wheel first, so that pip does not pick a multi-GB CUDA build).
 set -euo pipefail
@@ -22,7 +23,8 @@ job="${1:-}"
 [ $# -gt 0 ] && shift
 case "$job" in
   main)
-    odv-ilc reproduce --out results/reproduce "$@"
+    odv-ilc reproduce --out results/reproduce
+    odv-ilc benchmark --out results/benchmark "$@"
     ;;
   test)
     python -m pytest -q "$@"
