@@ -89,6 +89,13 @@ def _dt(trajectory: TrajectoryLike) -> float:
     return dt
 
 
+def _initial_state(start_pose: np.ndarray, n_wheels: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """At rest on the start pose, wheels forward, integrators empty: (body, wheel, pi_integral)."""
+    body = np.zeros(kernel.N_BODY_STATE)
+    body[:3] = start_pose
+    return body, kernel.initial_wheel_state(n_wheels), np.zeros(3)
+
+
 class PassStepper:
     """Step through one pass period by period, over the same kernel as `simulate_pass`.
 
@@ -107,10 +114,7 @@ class PassStepper:
         self.params, self.wheel_pos = kernel.pack_params(self.config, _dt(trajectory))
         self.noise = _noise(self.config, n, seed)
         nw = self.wheel_pos.shape[0]
-        self.body = np.zeros(kernel.N_BODY_STATE)
-        self.body[:3] = self.reference[0]
-        self.wheel = kernel.initial_wheel_state(nw)
-        self.pi_integral = np.zeros(3)
+        self.body, self.wheel, self.pi_integral = _initial_state(self.reference[0], nw)
         self.u_ff = np.zeros((n, 3))
         self._out = {name: np.zeros((n, 3)) for name in ("true_pose", "pose", "error", "u_fb", "command")}
         self._out["wheel_angle"] = np.zeros((n, nw))
@@ -200,21 +204,25 @@ def simulate_batch(trajectory: TrajectoryLike, u_ff: np.ndarray | None = None,
     if configs is None or isinstance(configs, SimConfig):
         configs = [configs or SimConfig()] * b
     seeds = list(range(b)) if seeds is None else list(seeds)
-    steppers = [PassStepper(trajectory, c, s) for c, s in zip(configs, seeds)]
-    if len({st.wheel_pos.shape for st in steppers}) != 1:
+    reference = np.ascontiguousarray(trajectory.pose, dtype=np.float64)
+    reference_velocity = np.ascontiguousarray(trajectory.velocity, dtype=np.float64)
+    n, dt = reference.shape[0], _dt(trajectory)
+    packed: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # a config repeated is packed once
+    for c in configs:
+        packed.setdefault(id(c), kernel.pack_params(c, dt))
+    if len({packed[id(c)][1].shape for c in configs}) != 1:
         raise ValueError("all configs in a batch must have the same number of wheels")
-
-    def stack(get):
-        return np.ascontiguousarray(np.stack([get(st) for st in steppers]))
-
-    first = steppers[0]
-    states = [stack(lambda st: st.params), stack(lambda st: st.wheel_pos), stack(lambda st: st.body),
-              stack(lambda st: st.wheel), stack(lambda st: st.pi_integral)]
-    outs = {name: np.zeros((b,) + arr.shape) for name, arr in first._out.items()}
-    kernel.advance_batch(first.reference, first.reference_velocity, u, stack(lambda st: st.noise), *states,
+    params = np.stack([packed[id(c)][0] for c in configs])
+    wheel_pos = np.stack([packed[id(c)][1] for c in configs])
+    noise = np.stack([_noise(c, n, s) for c, s in zip(configs, seeds)])
+    body, wheel, pi_integral = (np.ascontiguousarray(np.stack([x] * b))
+                                for x in _initial_state(reference[0], wheel_pos.shape[1]))
+    outs = {name: np.zeros((b, n, 3)) for name in ("true_pose", "pose", "error", "u_fb", "command")}
+    outs.update({name: np.zeros((b, n, wheel_pos.shape[1])) for name in ("wheel_angle", "wheel_speed")})
+    kernel.advance_batch(reference, reference_velocity, u, noise, params, wheel_pos, body, wheel, pi_integral,
                          outs["true_pose"], outs["pose"], outs["error"], outs["u_fb"], outs["command"],
                          outs["wheel_angle"], outs["wheel_speed"])
     t = np.asarray(trajectory.t)
-    return [PassResult(t=t, reference=first.reference, pose=outs["pose"][i], true_pose=outs["true_pose"][i],
+    return [PassResult(t=t, reference=reference, pose=outs["pose"][i], true_pose=outs["true_pose"][i],
                        error=outs["error"][i], u_fb=outs["u_fb"][i], u_ff=u[i], command=outs["command"][i],
                        wheel_angle=outs["wheel_angle"][i], wheel_speed=outs["wheel_speed"][i]) for i in range(b)]

@@ -19,7 +19,7 @@ QUIET = SimConfig(sensor=SensorParams(position_noise_m=0.0, orientation_noise_ra
 
 # ------------------------------------------------------------------ kinematics
 
-twists = st.tuples(st.floats(-1.0, 1.0), st.floats(-1.0, 1.0), st.floats(-0.8, 0.8))
+twists = st.tuples(st.floats(-1.0, 1.0), st.floats(-1.0, 1.0), st.floats(-0.6, 0.6))  # inside the 2 m/s limit
 
 
 @given(twists)
