@@ -27,7 +27,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import gymnasium as gym
 import numpy as np
@@ -260,8 +260,13 @@ def _versions() -> dict[str, str]:
             "stable_baselines3": stable_baselines3.__version__, "torch": torch.__version__}
 
 
-def train(config: TrainConfig, resume: bool = False, progress_bar: bool = True) -> dict[str, Any]:
-    """Train (or resume) one run; returns the summary written to summary.json."""
+def train(config: TrainConfig, resume: bool = False, progress_bar: bool = True,
+          callbacks: Sequence[Any] = ()) -> dict[str, Any]:
+    """Train (or resume) one run; returns the summary written to summary.json.
+
+    `callbacks`: extra stable-baselines3 callbacks, run after the checkpoint and evaluation ones
+    (a Ray Tune trial reports its evaluations through one, see `baselines.sweep`).
+    """
     from stable_baselines3.common.utils import set_random_seed
     from stable_baselines3.common.vec_env import VecNormalize
 
@@ -302,7 +307,8 @@ def train(config: TrainConfig, resume: bool = False, progress_bar: bool = True) 
     start_steps, start = model.num_timesteps, time.perf_counter()
     try:
         if remaining > 0:
-            model.learn(remaining, callback=_callbacks(config, out, eval_env), progress_bar=progress_bar,
+            model.learn(remaining, callback=_callbacks(config, out, eval_env) + list(callbacks),
+                        progress_bar=progress_bar,
                         reset_num_timesteps=checkpoint is None, tb_log_name=config.algo)
     except KeyboardInterrupt:
         save_checkpoint(model, out / "checkpoints")
