@@ -19,21 +19,28 @@ Splits
     every quantity below is drawn from a sub-range disjoint from train's, so no test scenario can
     be drawn in training.
 
-==============================  ======================  ==========================================
-quantity                        train                   test
-==============================  ======================  ==========================================
-commands per script             5 or 6                  7 or 8
-script duration (drawn)         15 -- 29 s              31 -- 45 s
-translation speed               0.5 -- 0.95 m/s         1.0 -- 1.35 m/s
-corner (change of travel dir.)  0 -- 85 deg             90 -- 150 deg
-arc radius                      2.0 -- 4.0 m            1.2 -- 1.9 m
-spin rate while travelling      0 -- 12 deg/s           13 -- 24 deg/s
-spin-in-place rate              15 -- 29 deg/s          30 -- 45 deg/s
-vehicle factors (below)         x [1/1.2, 1.2]          x [1/1.4, 1/1.2) or (1.2, 1.4]
-sensor-noise factor             x [0.5, 1.5]            x (1.5, 2.0]
-==============================  ======================  ==========================================
+==============================  =================================  ===============================
+quantity                        train (union of bands)             test
+==============================  =================================  ===============================
+commands per script             5 or 6                             7 or 8
+script duration (drawn)         15 -- 29 s                         31 -- 45 s
+translation speed               0.5 -- 0.95 or 1.4 -- 1.6 m/s      1.0 -- 1.35 m/s
+corner (change of travel dir.)  0 -- 85 or 155 -- 180 deg          90 -- 150 deg
+arc radius                      0.9 -- 1.1 or 2.0 -- 4.0 m         1.2 -- 1.9 m
+spin rate while travelling      0 -- 12 or 25 -- 30 deg/s          13 -- 24 deg/s
+spin-in-place rate              15 -- 29 or 46 -- 60 deg/s         30 -- 45 deg/s
+vehicle factors (below)         x [1/1.2, 1.2], or 1.45 -- 1.6     x [1/1.4, 1/1.2) or (1.2, 1.4]
+                                either way
+sensor-noise factor             x [0.5, 1.5] or [2.05, 2.5]        x (1.5, 2.0]
+==============================  =================================  ===============================
 
-The gaps between the train and test ranges keep them apart after the script's rounding.
+Train brackets test on both sides wherever a quantity allows it, so a tuner trained on it meets
+sharp corners, fast legs, noisy sensors and far-off vehicles (the phenomena of the test split and
+of the paper's 135-degree Z-path corners), yet never a value that test can draw: the held-out
+values lie between train's bands (an earlier version with train entirely below test taught PPO
+settings that diverged at the first sharp corner it met). A value is drawn uniformly over the
+union of its bands. The gaps between the train and test bands keep them apart after the
+script's rounding.
 Every script uses all five Z-commands (translate, translatewithspin, curvewithspin,
 curvewithfixedorientation, spininplace) in a random order, plus one to three more drawn from the
 four moving ones; each command lasts at least 2 s. The vehicle factors multiply these defaults,
@@ -85,30 +92,51 @@ TRAIN_SIZE = 2**31
 _ENTROPY = {"train": 0x7A1_0D5, "test": 0x7E5_70D5}  # fixed: changing them changes every scenario
 
 
+Bands = tuple[tuple[float, float], ...]
+"""A range made of disjoint bands (lo, hi); a value is drawn uniformly over their union."""
+
+
 @dataclass(frozen=True)
 class _Ranges:
     """The sub-ranges of one split (see the table in the module docstring)."""
 
     n_commands: tuple[int, int]  # inclusive
-    duration_s: tuple[float, float]
-    speed_m_s: tuple[float, float]
-    corner_deg: tuple[float, float]
-    radius_m: tuple[float, float]
-    travel_spin_deg_s: tuple[float, float]
-    spin_in_place_deg_s: tuple[float, float]
-    factor_log: tuple[float, float]  # |log factor| range; factor = exp(+-u)
-    noise_factor: tuple[float, float]
+    duration_s: Bands
+    speed_m_s: Bands
+    corner_deg: Bands
+    radius_m: Bands
+    travel_spin_deg_s: Bands
+    spin_in_place_deg_s: Bands
+    factor_log: Bands  # |log factor| range; factor = exp(+-u)
+    noise_factor: Bands
 
 
 SPLIT_RANGES: dict[str, _Ranges] = {
-    "train": _Ranges(n_commands=(5, 6), duration_s=(15.0, 29.0), speed_m_s=(0.5, 0.95), corner_deg=(0.0, 85.0),
-                     radius_m=(2.0, 4.0), travel_spin_deg_s=(0.0, 12.0), spin_in_place_deg_s=(15.0, 29.0),
-                     factor_log=(0.0, math.log(1.2)), noise_factor=(0.5, 1.5)),
-    "test": _Ranges(n_commands=(7, 8), duration_s=(31.0, 45.0), speed_m_s=(1.0, 1.35), corner_deg=(90.0, 150.0),
-                    radius_m=(1.2, 1.9), travel_spin_deg_s=(13.0, 24.0), spin_in_place_deg_s=(30.0, 45.0),
-                    factor_log=(math.log(1.2), math.log(1.4)), noise_factor=(1.5, 2.0)),
+    # Train brackets test on both sides where a quantity has two (corners, speeds, noise, vehicle
+    # factors, radii, spin rates): a tuner trained on it meets sharp corners and noisy, far-off
+    # vehicles, yet never a value that test can draw.
+    "train": _Ranges(n_commands=(5, 6), duration_s=((15.0, 29.0),), speed_m_s=((0.5, 0.95), (1.4, 1.6)),
+                     corner_deg=((0.0, 85.0), (155.0, 180.0)), radius_m=((0.9, 1.1), (2.0, 4.0)),
+                     travel_spin_deg_s=((0.0, 12.0), (25.0, 30.0)), spin_in_place_deg_s=((15.0, 29.0), (46.0, 60.0)),
+                     factor_log=((0.0, math.log(1.2)), (math.log(1.45), math.log(1.6))),
+                     noise_factor=((0.5, 1.5), (2.05, 2.5))),
+    "test": _Ranges(n_commands=(7, 8), duration_s=((31.0, 45.0),), speed_m_s=((1.0, 1.35),),
+                    corner_deg=((90.0, 150.0),), radius_m=((1.2, 1.9),), travel_spin_deg_s=((13.0, 24.0),),
+                    spin_in_place_deg_s=((30.0, 45.0),), factor_log=((math.log(1.2), math.log(1.4)),),
+                    noise_factor=((1.5, 2.0),)),
 }
 """Per-split ranges of the generator (the module docstring's table)."""
+
+
+def _draw(rng: np.random.Generator, bands: Bands) -> float:
+    """Uniform over the union of the bands, with one draw (for one band: exactly rng.uniform(lo, hi))."""
+    u = rng.uniform(0.0, sum(hi - lo for lo, hi in bands))
+    for lo, hi in bands:
+        if u <= hi - lo:
+            return lo + u
+        u -= hi - lo
+    return bands[-1][1]
+
 
 _MIN_COMMAND_S = 2.0
 _VEHICLE_FACTORS = ("mass_kg", "yaw_inertia_kg_m2", "friction_coefficient", "slip_stiffness_n_per_m_s",
@@ -247,7 +275,7 @@ def _script(rng: np.random.Generator, r: _Ranges) -> str:
     n = int(rng.integers(r.n_commands[0], r.n_commands[1] + 1))
     kinds = list(moving) + ["spininplace"] + list(rng.choice(moving, size=n - 5))
     kinds = [kinds[i] for i in rng.permutation(n)]
-    total = rng.uniform(*r.duration_s)
+    total = _draw(rng, r.duration_s)
     durations = _MIN_COMMAND_S + (total - _MIN_COMMAND_S * n) * rng.dirichlet(np.full(n, 2.0))
 
     x = y = 0.0
@@ -256,13 +284,13 @@ def _script(rng: np.random.Generator, r: _Ranges) -> str:
     commands = []
     for kind, d in zip(kinds, durations):
         if kind == "spininplace":
-            rate = rng.uniform(*r.spin_in_place_deg_s)
+            rate = _draw(rng, r.spin_in_place_deg_s)
             theta = _deg(theta + _sign(rng) * rate * d)
             commands.append(SpinInPlace(theta, _deg(rate)))
             continue
-        v = _speed(rng.uniform(*r.speed_m_s))
-        heading += _sign(rng) * math.radians(rng.uniform(*r.corner_deg))
-        spin = _sign(rng) * rng.uniform(*r.travel_spin_deg_s) * d
+        v = _speed(_draw(rng, r.speed_m_s))
+        heading += _sign(rng) * math.radians(_draw(rng, r.corner_deg))
+        spin = _sign(rng) * _draw(rng, r.travel_spin_deg_s) * d
         if kind in ("translate", "translatewithspin"):
             length = v * d
             x, y = _m(x + length * math.cos(heading)), _m(y + length * math.sin(heading))
@@ -272,7 +300,7 @@ def _script(rng: np.random.Generator, r: _Ranges) -> str:
                 theta = _deg(theta + spin)
                 commands.append(TranslateWithSpin(x, y, v, theta))
             continue
-        radius = rng.uniform(*r.radius_m)
+        radius = _draw(rng, r.radius_m)
         turn = _sign(rng)  # +1 counter-clockwise (centre on the left of travel), -1 clockwise
         cx = _m(x - turn * radius * math.sin(heading))
         cy = _m(y + turn * radius * math.cos(heading))
@@ -309,7 +337,7 @@ def _deg(value: float) -> float:
 
 
 def _factor(rng: np.random.Generator, r: _Ranges) -> float:
-    return float(math.exp(_sign(rng) * rng.uniform(*r.factor_log)))
+    return float(math.exp(_sign(rng) * _draw(rng, r.factor_log)))
 
 
 def _vehicle(rng: np.random.Generator, r: _Ranges) -> tuple[SimConfig, tuple[tuple[str, float], ...]]:
@@ -325,7 +353,7 @@ def _vehicle(rng: np.random.Generator, r: _Ranges) -> tuple[SimConfig, tuple[tup
         f = _factor(rng, r)
         factors.append((name, f))
         wheel_changes[name] = getattr(base.wheels, name) * f
-    noise = float(rng.uniform(*r.noise_factor))
+    noise = float(_draw(rng, r.noise_factor))
     factors.append(("sensor_noise", noise))
     sensor = SensorParams(position_noise_m=base.sensor.position_noise_m * noise,
                           orientation_noise_rad=base.sensor.orientation_noise_rad * noise)

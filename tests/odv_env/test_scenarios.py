@@ -76,26 +76,40 @@ def test_every_script_is_valid_uses_all_five_commands_and_keeps_to_its_split(spl
         assert {c.name for c in commands} == FIVE
         assert r.n_commands[0] <= len(commands) <= r.n_commands[1]
         traj = s.trajectory()  # raises if invalid
-        assert r.duration_s[0] - 0.1 <= traj.duration <= r.duration_s[1] + 0.1
+        assert _within(traj.duration, r.duration_s, 0.1)
         assert 15.0 - 0.1 <= traj.duration <= 45.0 + 0.1
-        speeds = _speeds(commands)
-        assert min(speeds) >= r.speed_m_s[0] and max(speeds) <= r.speed_m_s[1] + 1e-3
+        assert all(_within(v, r.speed_m_s, 1e-3) for v in _speeds(commands))
         for name, factor in s.factors:
             if name == "sensor_noise":
-                assert r.noise_factor[0] <= factor <= r.noise_factor[1]
+                assert _within(factor, r.noise_factor)
             else:
-                assert r.factor_log[0] <= abs(math.log(factor)) <= r.factor_log[1]
+                assert _within(abs(math.log(factor)), r.factor_log, 1e-12)
+
+
+def _within(value, bands, tol=0.0):
+    return any(lo - tol <= value <= hi + tol for lo, hi in bands)
 
 
 def test_train_and_test_ranges_are_disjoint():
     train, test = sc.SPLIT_RANGES["train"], sc.SPLIT_RANGES["test"]
-    for field in ("n_commands", "duration_s", "speed_m_s", "corner_deg", "radius_m", "travel_spin_deg_s",
+    a, b = train.n_commands, test.n_commands
+    assert a[1] < b[0] or b[1] < a[0]
+    for field in ("duration_s", "speed_m_s", "corner_deg", "radius_m", "travel_spin_deg_s",
                   "spin_in_place_deg_s", "factor_log", "noise_factor"):
-        a, b = getattr(train, field), getattr(test, field)
-        assert a[1] <= b[0] or b[1] <= a[0], field
-    # and so are the drawn scenarios: no test speed or factor could come from train
-    assert max(max(_speeds(zc.parse(sc.make_scenario("train", i).script))) for i in TRAIN_SAMPLE) < \
-        min(min(_speeds(zc.parse(s.script))) for s in sc.test_scenarios())
+        for lo_a, hi_a in getattr(train, field):
+            for lo_b, hi_b in getattr(test, field):
+                assert hi_a <= lo_b or hi_b <= lo_a, field  # touching ends have measure zero
+    # and so are the drawn scenarios: no train speed falls in a test band, none of test's in train's
+    test_bands = test.speed_m_s
+    for i in TRAIN_SAMPLE:
+        assert not any(_within(v, test_bands) for v in _speeds(zc.parse(sc.make_scenario("train", i).script)))
+    for s in sc.test_scenarios():
+        assert not any(_within(v, train.speed_m_s) for v in _speeds(zc.parse(s.script)))
+
+
+def test_train_reaches_both_sides_of_test():
+    speeds = [v for i in TRAIN_SAMPLE for v in _speeds(zc.parse(sc.make_scenario("train", i).script))]
+    assert min(speeds) < 1.0 and max(speeds) > 1.35
 
 
 def test_the_perturbations_reach_the_vehicle():
