@@ -113,6 +113,16 @@ def _seed_summary(per_seed: list[list[Episode]], iterations: int) -> dict[str, A
     return pooled
 
 
+def result_row(name: str, split: str, result: list[Episode] | list[list[Episode]], iterations: int
+               ) -> dict[str, Any]:
+    """One row of the table: a rule's episodes, or a learned tuner's (`rl-` name) episodes per seed.
+    `baselines.sweep` builds its rows with this too, so the two tables compare row by row."""
+    learned = name.startswith("rl-")
+    summary = _seed_summary(result, iterations) if learned else summarise(result, iterations)
+    episodes = sum(len(eps) for eps in result) if learned else len(result)
+    return {"tuner": name, "split": split, **summary, "episodes": episodes, "seeds": len(result) if learned else None}
+
+
 def paired(learned: list[list[Episode]], rule: list[Episode], iterations: int, key: str = "final_sigma"
            ) -> dict[str, Any]:
     """Learned minus rule, per scenario (learned averaged over seeds); negative = learned better."""
@@ -123,6 +133,15 @@ def paired(learned: list[list[Episode]], rule: list[Episode], iterations: int, k
     return {"metric": key, "mean_difference": float(mean), "ci95": [float(ci[0]), float(ci[1])],
             "learned_better_share": float(np.mean(diff < 0)), "n": int(diff.size),
             "significant": bool(ci[1] < 0 or ci[0] > 0)}
+
+
+def compare(split: str, results: dict[str, Any], iterations: int) -> list[dict[str, Any]]:
+    """Paired comparisons of every learned tuner (`rl-` names, episodes per seed) with the paper's
+    rule and the best constant, where `results` has them."""
+    return [{"learned": name, "rule": rule, "split": split, **paired(results[name], results[rule], iterations, key)}
+            for name in results if name.startswith("rl-")
+            for rule in ("paper", "best-constant") if rule in results
+            for key in ("final_sigma", "auc")]
 
 
 def run_benchmark(config: BenchmarkConfig, log: Any = None, out: Path | None = None) -> dict[str, Any]:
@@ -149,10 +168,8 @@ def run_benchmark(config: BenchmarkConfig, log: Any = None, out: Path | None = N
             results[name] = [evaluate(PolicyTuner.load(run, name), split, count, config.seed, it) for run in runs]
         for name, result in results.items():
             learned = name.startswith("rl-")
-            summary = _seed_summary(result, it) if learned else summarise(result, it)
             episodes = [e for eps in result for e in eps] if learned else result
-            rows.append({"tuner": name, "split": split, **summary, "episodes": len(episodes),
-                         "seeds": len(result) if learned else None})
+            rows.append(result_row(name, split, result, it))
             curves[(split, name)] = np.mean([e.ratio_curve(it) for e in episodes], axis=0)
             if episodes[0].settings:
                 schedules[(split, name)] = [(float(np.mean([np.mean(e.settings[i]["gamma"]) for e in episodes
@@ -160,11 +177,7 @@ def run_benchmark(config: BenchmarkConfig, log: Any = None, out: Path | None = N
                                              float(np.mean([np.mean(e.settings[i]["t_l"]) for e in episodes
                                                             if i < len(e.settings)])))
                                             for i in range(it)]
-        for name in models:
-            for rule in ("paper", "best-constant"):
-                for key in ("final_sigma", "auc"):
-                    comparisons.append({"learned": name, "rule": rule, "split": split,
-                                        **paired(results[name], results[rule], it, key)})
+        comparisons += compare(split, results, it)
     return {"rows": rows, "comparisons": comparisons, "best_constant": best["best"],
             "config": {"test_scenarios": config.test_scenarios, "paper_episodes": config.paper_episodes,
                        "seed": config.seed, "iterations": it,
