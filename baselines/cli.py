@@ -95,6 +95,43 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    import contextlib
+
+    from . import sweep
+
+    try:
+        sweep.require_ray()
+        config = sweep.load_config(args.config)
+        sweep.require_ray(search=config.kind == "search")
+        if args.num_cpus is not None:
+            config.num_cpus = args.num_cpus
+            config.validate()
+    except (sweep.RayMissing, sweep.SweepError) as exc:
+        _log(f"sweep: {exc}")
+        return 2
+    out = Path(args.out or Path("results/sweep") / config.name)
+    where = f"the Ray cluster at {args.address}" if args.address else "a local Ray"
+    _log(f"sweep: {config.kind} {config.name!r} on {where} -> {out}" + (" (resume)" if args.resume else ""))
+    try:
+        # Ray Tune prints its progress on stdout: keep stdout for the result alone.
+        with contextlib.redirect_stdout(sys.stderr):
+            document = sweep.run_sweep(config, out, address=args.address, resume=args.resume, log=_log)
+    except sweep.SweepError as exc:
+        _log(f"sweep: {exc}")
+        return 2
+    _log(f"sweep: wrote {out}/sweep.json, sweep.md and sweep.csv")
+    _emit(args, document, sweep.markdown(document))
+    if document["errors"]:
+        _log(f"sweep: {len(document['errors'])} trial(s) failed; --resume retries them")
+        return 1
+    if document["unfinished"]:
+        _log(f"sweep: interrupted with {len(document['unfinished'])} trial(s) unfinished; continue with "
+             f"odv-ilc sweep {args.config} --out {out} --resume")
+        return 130
+    return 0
+
+
 def _positive_int(text: str) -> int:
     value = int(text)
     if value < 0:
@@ -152,6 +189,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="results/benchmark")
     p.add_argument("--json", action="store_true")
     p.set_defaults(handler=cmd_benchmark)
+
+    p = sub.add_parser("sweep", help="the benchmark matrix or a hyperparameter search as Ray Tune trials")
+    p.add_argument("config", help="sweep YAML, or a shipped one by name: matrix, ppo_search, tiny")
+    p.add_argument("--out", default=None, help="results and Tune experiment (default results/sweep/<name>)")
+    p.add_argument("--address", default=None, help="join this Ray cluster ('auto', or the head's host:port); "
+                                                   "default: start a local Ray")
+    p.add_argument("--num-cpus", type=_positive_int, default=None, help="CPUs of the local Ray (default all)")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted sweep in --out")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(handler=cmd_sweep)
     return parser
 
 
