@@ -15,7 +15,7 @@ stamp="$VENV/.installed-$(sha1sum pyproject.toml | cut -c1-12)"
 if [ ! -f "$stamp" ]; then
   python -m pip install --quiet --upgrade pip
   python -m pip install --quiet "torch==2.13.0"
-  python -m pip install --quiet -e ".[dev]"
+  python -m pip install --quiet -e ".[dev,ray]"
   touch "$stamp"
 fi
 export MPLBACKEND=Agg
