@@ -36,11 +36,13 @@ import yaml
 from .io import atomic_path, write_json
 
 HYPERPARAMS_DIR = Path(__file__).parent / "hyperparams"
-LEARNED_T_L_RANGE_S = (0.1, 1.0)
-"""T_L range [s] of the learned tuners' action (the environment's default is [0, 1] s). Why not 0:
-on `train` a small T_L (the plain update at 0) learns as fast as any setting, so PPO learned
-T_L -> 0 there; on `test` and `paper`, with their sharper corners, T_L <= 0.05 s diverges or
-stalls (README, "Learned tuning"). The paper's own rule, eq. (14), forbids T_L = 0 too."""
+LEARNED_ACTION_RANGES = {"gamma_range": (0.0, 2.0 ** 0.5), "t_l_range": (0.1, 1.0)}
+"""The learned tuners' action ranges (the environment's defaults are γ in [0, 2], T_L in [0, 1] s).
+γ <= √2 is the paper's own bound, eq. (18); it also centres the initial policy (action 0) on
+γ = 0.71 instead of 1.0, which with [0, 2] stayed aggressive and diverged on test. T_L >= 0.1 s:
+the plain update (T_L = 0) learns as fast as anything on short training passes, and PPO learned
+T_L -> 0, which diverges or stalls at the sharp corners of `test` and `paper`; eq. (14) forbids
+T_L = 0 too. Both ranges hold the paper's settings (README, "Learned tuning")."""
 ZOO_KEYS = ("n_envs", "n_timesteps", "policy", "normalize", "policy_kwargs", "env_wrapper", "frame_stack",
             "callback", "normalize_kwargs")
 
@@ -95,8 +97,8 @@ class TrainConfig:
     n_envs: int | None = None
     out: str = "runs/ppo"
     hyperparams_file: str | None = None
-    env_kwargs: dict[str, Any] = field(default_factory=lambda: {"split": "train", "t_l_range": LEARNED_T_L_RANGE_S})
-    eval_env_kwargs: dict[str, Any] = field(default_factory=lambda: {"split": "test", "t_l_range": LEARNED_T_L_RANGE_S})
+    env_kwargs: dict[str, Any] = field(default_factory=lambda: {"split": "train", **LEARNED_ACTION_RANGES})
+    eval_env_kwargs: dict[str, Any] = field(default_factory=lambda: {"split": "test", **LEARNED_ACTION_RANGES})
     eval_freq: int = 2000
     n_eval_episodes: int = 10
     checkpoint_freq: int = 2000
