@@ -69,7 +69,7 @@ W_SPEED_REF = 6
 W_SPEED_PREV = 7
 W_COS_REF = 8  # cos and sin of W_ANGLE_REF
 W_SIN_REF = 9
-W_COS = 10  # cos and sin of W_ANGLE, refreshed from the angle every control period
+W_COS = 10  # cos and sin of W_ANGLE, rotated with it every sub-step
 W_SIN = 11
 N_WHEEL_STATE = 12
 
@@ -306,8 +306,10 @@ def advance(k0, k1, ref_pose, ref_vel, u_ff, noise, p, wheel_pos, body, wheel, p
             wheel[i, W_SIN_REF] = sin_ref[i]
             wheel[i, W_SPEED_REF] = speed_ref[i]
             out_angle[k, i] = wheel[i, W_ANGLE]
-            wheel[i, W_COS] = math.cos(wheel[i, W_ANGLE])  # no drift of the rotated pair
-            wheel[i, W_SIN] = math.sin(wheel[i, W_ANGLE])
+            # Keep the rotated (cos, sin) pair on the unit circle (rounding would drift it slowly).
+            norm = 1.0 / math.sqrt(wheel[i, W_COS] ** 2 + wheel[i, W_SIN] ** 2)
+            wheel[i, W_COS] *= norm
+            wheel[i, W_SIN] *= norm
             out_speed[k, i] = wheel[i, W_SPEED]
         for _ in range(substeps):
             _physics_substep(h, p, wheel_pos, body, wheel)

@@ -226,3 +226,17 @@ def test_perturbed_vehicles_stay_finite_on_the_zpath(mass, friction, noise):
     result = odv_env.simulate_pass(odv_env.zpath(), config=config)
     assert np.all(np.isfinite(result.error))
     assert np.max(np.abs(result.error[:, :2])) < 3.0
+
+
+def test_the_rotated_steering_cosines_stay_those_of_the_steering_angles():
+    # The kernel rotates each wheel's (cos, sin) pair instead of recomputing it (speed); over a long
+    # pass with two full turns of the wheels it must not drift from the angle.
+    from odv_env import kernel
+
+    trajectory = zc.trajectory("curvewithspin(0, 5, 1440, 1.5, 720);")
+    stepper = odv_env.PassStepper(trajectory)
+    stepper.run(np.zeros((trajectory.n, 3)))
+    wheel = stepper.wheel
+    assert np.min(np.abs(wheel[:, kernel.W_ANGLE])) > 2 * np.pi
+    np.testing.assert_allclose(wheel[:, kernel.W_COS], np.cos(wheel[:, kernel.W_ANGLE]), atol=1e-10)
+    np.testing.assert_allclose(wheel[:, kernel.W_SIN], np.sin(wheel[:, kernel.W_ANGLE]), atol=1e-10)
