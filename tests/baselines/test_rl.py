@@ -139,12 +139,16 @@ def test_bad_tuner_specs_get_clear_errors():
 
 
 @pytest.mark.benchmark
-def test_the_shipped_learned_tuner_is_not_worse_than_the_paper_rule_on_the_paper_split(tmp_path):
+def test_the_shipped_learned_tuner_is_not_worse_than_the_paper_rule_on_the_paper_split():
+    # The shipped default learned tuner is SAC (README, "Learned tuning"); PPO's seed 3 is worse
+    # than the paper's rule on this split, which the README reports rather than hides.
     config = benchmark.BenchmarkConfig(test_scenarios=2, paper_episodes=5)
     document = benchmark.run_benchmark(config)
     rows = {(r["split"], r["tuner"]): r for r in document["rows"]}
-    assert ("paper", "rl-ppo") in rows, "no shipped PPO policy found"
-    assert rows[("paper", "rl-ppo")]["final_sigma"]["mean"] <= rows[("paper", "paper")]["final_sigma"]["mean"]
+    assert ("paper", "rl-sac") in rows, "no shipped SAC policy found"
+    for metric in ("final_sigma", "auc"):
+        assert rows[("paper", "rl-sac")][metric]["mean"] <= rows[("paper", "paper")][metric]["mean"], metric
     for split in ("test", "paper"):
         for tuner in ("pi-only", "pi-ff", "paper", "adaptive", "design", "best-constant", "p-type", "rl-ppo", "rl-sac"):
             assert (split, tuner) in rows
+    assert {r["seeds"] for r in document["rows"] if r["tuner"].startswith("rl-")} == {5}
