@@ -18,6 +18,10 @@ Timeline of control period k (t_k = k * dt):
 Row k of every output holds the signals of period k (the true pose at t_k, before step 6).
 
 Parameters travel as one flat float64 vector (indices `P_*`), built by `pack_params`.
+
+Developers: numba caches compiled code per source file, and `odv_env/envs/zpath.py` calls
+`advance` from its own cached jitted step, so after editing this file remove the stale caches
+(`find odv_env -name '*.nb[ic]' -delete`); the step-equals-whole-pass tests catch a stale one.
 """
 
 from __future__ import annotations
@@ -154,18 +158,15 @@ def wheel_movement(vbx, vby, omega, wheel_pos, speed_max, zero_speed, angle_ref,
         if speed < zero_speed:
             speed_ref[i] = 0.0
             continue
-        turn = wrap_angle(math.atan2(wy, wx) - angle_ref[i])
-        direction = 1.0
-        if turn > 0.5 * math.pi:
-            turn -= math.pi
-            direction = -1.0
-        elif turn < -0.5 * math.pi:
-            turn += math.pi
-            direction = -1.0
-        angle_ref[i] += turn
+        # The turn from the previous target, from the dot and cross products with its (cos, sin):
+        # past 90 degrees (dot < 0) the wheel flips, so the turn stays within +-90 degrees.
+        direction = 1.0 if cos_ref[i] * wx + sin_ref[i] * wy >= 0.0 else -1.0
+        ux = direction * wx / speed  # where the (possibly flipped) wheel points
+        uy = direction * wy / speed
+        angle_ref[i] += math.atan2(cos_ref[i] * uy - sin_ref[i] * ux, cos_ref[i] * ux + sin_ref[i] * uy)
         speed_ref[i] = direction * speed
-        cos_ref[i] = direction * wx / speed  # the flipped wheel points the other way
-        sin_ref[i] = direction * wy / speed
+        cos_ref[i] = ux
+        sin_ref[i] = uy
     return scale
 
 
@@ -182,6 +183,9 @@ def _physics_substep(h, p, wheel_pos, body, wheel):
     fy_body = 0.0
     torque = 0.0
     force_cap = p[P_FRICTION_FORCE_MAX]
+    inv_h = 1.0 / h  # divisions hoisted out of the wheel loop
+    h_per_drive_mass = h / p[P_DRIVE_MASS]
+    h_per_steer_inertia = h / p[P_STEER_INERTIA]
     for i in range(wheel_pos.shape[0]):
         a = wheel_pos[i, 0]
         b = wheel_pos[i, 1]
@@ -205,7 +209,7 @@ def _physics_substep(h, p, wheel_pos, body, wheel):
         if p[P_COSINE_SCALING] > 0.0:
             speed_cmd *= max(wheel[i, W_COS_REF] * ca + wheel[i, W_SIN_REF] * sa, 0.0)
         drive_err = speed_cmd - speed
-        accel = (speed - wheel[i, W_SPEED_PREV]) / h
+        accel = (speed - wheel[i, W_SPEED_PREV]) * inv_h
         drive_force = (p[P_DRIVE_KP] * drive_err + p[P_DRIVE_KI] * wheel[i, W_DRIVE_INTEGRAL]
                        - p[P_DRIVE_KD] * accel)
         if abs(drive_force) < p[P_DRIVE_FORCE_MAX]:
@@ -230,10 +234,10 @@ def _physics_substep(h, p, wheel_pos, body, wheel):
         # Wheel states: semi-implicit Euler (rates first, then angles).
         rolling_reaction = gx * ca + gy * sa
         wheel[i, W_SPEED_PREV] = speed
-        wheel[i, W_SPEED] = speed + h * (drive_force - rolling_reaction
-                                         - p[P_ROLLING_DAMPING] * speed) / p[P_DRIVE_MASS]
-        rate = wheel[i, W_ANGLE_RATE] + h * (steer_torque - p[P_STEER_DAMPING] * wheel[i, W_ANGLE_RATE]) \
-            / p[P_STEER_INERTIA]
+        wheel[i, W_SPEED] = speed + h_per_drive_mass * (drive_force - rolling_reaction
+                                                        - p[P_ROLLING_DAMPING] * speed)
+        rate = wheel[i, W_ANGLE_RATE] + h_per_steer_inertia * (steer_torque
+                                                               - p[P_STEER_DAMPING] * wheel[i, W_ANGLE_RATE])
         rate_max = p[P_STEER_RATE_MAX]
         rate = min(max(rate, -rate_max), rate_max)
         wheel[i, W_ANGLE_RATE] = rate

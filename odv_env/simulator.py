@@ -8,9 +8,11 @@ before the pass, so the same seed gives the same numbers whatever the interface.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Protocol, Sequence
 
+import numba
 import numpy as np
 
 from . import kernel
@@ -74,10 +76,13 @@ def _check_inputs(trajectory: TrajectoryLike, u_ff: np.ndarray | None, leading: 
     return np.ascontiguousarray(u)
 
 
-def _noise(config: SimConfig, n: int, seed: int | Sequence[int] | None) -> np.ndarray:
-    rng = np.random.default_rng(seed)
+def _noise(config: SimConfig, n: int, seed: int | Sequence[int] | None, out: np.ndarray | None = None) -> np.ndarray:
+    """The pass's sensor noise (n, 3): standard normals from default_rng(seed), scaled per axis."""
+    out = np.empty((n, 3)) if out is None else out
+    np.random.default_rng(seed).standard_normal(out=out)
     s = config.sensor
-    return rng.standard_normal((n, 3)) * np.array([s.position_noise_m, s.position_noise_m, s.orientation_noise_rad])
+    out *= np.array([s.position_noise_m, s.position_noise_m, s.orientation_noise_rad])
+    return out
 
 
 def _dt(trajectory: TrajectoryLike) -> float:
@@ -214,7 +219,10 @@ def simulate_batch(trajectory: TrajectoryLike, u_ff: np.ndarray | None = None,
         raise ValueError("all configs in a batch must have the same number of wheels")
     params = np.stack([packed[id(c)][0] for c in configs])
     wheel_pos = np.stack([packed[id(c)][1] for c in configs])
-    noise = np.stack([_noise(c, n, s) for c, s in zip(configs, seeds)])
+    # Drawing the noise is a tenth of a pass; numpy's generators release the GIL, so draw on all cores.
+    noise = np.empty((b, n, 3))
+    with ThreadPoolExecutor(max_workers=numba.get_num_threads()) as pool:
+        list(pool.map(lambda i: _noise(configs[i], n, seeds[i], noise[i]), range(b)))
     body, wheel, pi_integral = (np.ascontiguousarray(np.stack([x] * b))
                                 for x in _initial_state(reference[0], wheel_pos.shape[1]))
     outs = {name: np.zeros((b, n, 3)) for name in ("true_pose", "pose", "error", "u_fb", "command")}
