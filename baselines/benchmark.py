@@ -19,6 +19,7 @@ scenario, averaged over seeds) with their intervals: the test of "does it beat t
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import math
 from dataclasses import dataclass
@@ -30,7 +31,6 @@ import numpy as np
 
 import ilc
 import odv_env
-from odv_env import OuterLoopParams
 
 from . import plots
 from .evaluate import ENV_ID, ITERATIONS, Episode, best_constant, evaluate, scenario_indices, summarise
@@ -67,9 +67,8 @@ def pi_ff_episode(split: str, scenario: int, seed: int, iterations: int) -> Epis
     try:
         _, info = env.reset(seed=seed)
         base = env.unwrapped
-        config = base.scenario.config.replace(outer=OuterLoopParams(
-            kp_per_s=base.scenario.config.outer.kp_per_s, ki_per_s2=base.scenario.config.outer.ki_per_s2,
-            computed_torque_ff=True))
+        scenario_config = base.scenario.config
+        config = scenario_config.replace(outer=dataclasses.replace(scenario_config.outer, computed_torque_ff=True))
         sigma_ff = [odv_env.simulate_pass(base.trajectory, config=config, seed=[base.noise_seed, i]).sigma()
                     for i in range(1, iterations + 1)]
     finally:

@@ -82,20 +82,18 @@ class PolicyTuner:
 
     name: str
     model: Any
-    obs_rms: Any = None
-    clip_obs: float = 10.0
-    epsilon: float = 1e-8
+    normalizer: Any = None
+    """The run's `VecNormalize` (its statistics, frozen), or None when it trained without one."""
     env_kwargs: dict[str, Any] = field(default_factory=dict)
 
     def reset(self) -> None:
         pass
 
     def act(self, observation: np.ndarray, env: Any) -> np.ndarray:
-        obs = np.asarray(observation, dtype=np.float64)
-        if self.obs_rms is not None:  # as VecNormalize.normalize_obs does
-            obs = np.clip((obs - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon),
-                          -self.clip_obs, self.clip_obs)
-        action, _ = self.model.predict(obs.astype(np.float32), deterministic=True)
+        obs = np.asarray(observation, dtype=np.float32)
+        if self.normalizer is not None:
+            obs = self.normalizer.normalize_obs(obs).astype(np.float32)
+        action, _ = self.model.predict(obs, deterministic=True)
         return np.clip(action, -1.0, 1.0)
 
     @classmethod
@@ -117,14 +115,13 @@ class PolicyTuner:
             raise ValueError(f"{config_file} does not name a known algorithm ({sorted(algos)}); got {algo!r}")
         model = algos[algo].load(model_file, device="cpu")
         stats_file = folder / ("best_vecnormalize.pkl" if model_file.name == "best_model.zip" else "vecnormalize.pkl")
-        obs_rms, clip_obs, epsilon = None, 10.0, 1e-8
+        normalizer = None
         if stats_file.exists():
             with stats_file.open("rb") as f:
-                stats = pickle.load(f)
-            if getattr(stats, "norm_obs", False):
-                obs_rms, clip_obs, epsilon = stats.obs_rms, stats.clip_obs, stats.epsilon
+                normalizer = pickle.load(f)  # VecNormalize.load without an env to wrap
+            normalizer.training = False
         env_kwargs = {k: v for k, v in config.get("env_kwargs", {}).items() if k not in ("split", "scenario")}
-        return cls(name or f"rl-{algo}", model, obs_rms, clip_obs, epsilon, env_kwargs)
+        return cls(name or f"rl-{algo}", model, normalizer, env_kwargs)
 
 
 def paper_rule() -> ilc.Schedule:
