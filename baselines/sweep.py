@@ -265,14 +265,16 @@ def _rule_episodes(name: str, split: str, count: int, ev: Evaluation,
 
 def _live_tuner(model: Any, name: str, env_kwargs: dict[str, Any]) -> Any:
     """The policy being trained as a tuner (its current VecNormalize statistics, frozen while it plays)."""
-    import copy
+    import pickle
 
     from .tuners import PolicyTuner
 
     venv = model.get_vec_normalize_env()
     if venv is None or not venv.norm_obs:
         return PolicyTuner(name, model, env_kwargs=env_kwargs)
-    return PolicyTuner(name, model, copy.deepcopy(venv.obs_rms), venv.clip_obs, venv.epsilon, env_kwargs)
+    normalizer = pickle.loads(pickle.dumps(venv))  # VecNormalize pickles its statistics without its envs
+    normalizer.training = False
+    return PolicyTuner(name, model, normalizer, env_kwargs)
 
 
 def _report_callback(every: int, evaluate_model: Callable[[Any], dict[str, float]],
