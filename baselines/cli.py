@@ -7,6 +7,7 @@ logs go to stderr. Files are written atomically under `--out`.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 from pathlib import Path
@@ -51,7 +52,8 @@ def cmd_train(args: argparse.Namespace) -> int:
                          checkpoint_freq=args.checkpoint_freq, vec_env=args.vec_env)
     _log(f"train: {args.algo} on {args.env}, seed {args.seed} -> {args.out}" + (" (resume)" if args.resume else ""))
     try:
-        summary = train(config, resume=args.resume, progress_bar=not args.no_progress)
+        with contextlib.redirect_stdout(sys.stderr):  # the progress bar and sb3's logs; stdout is the result's
+            summary = train(config, resume=args.resume, progress_bar=not args.no_progress)
     except KeyboardInterrupt:
         return 130
     _emit(args, summary, f"trained {summary['num_timesteps']} steps in {summary['wall_time_s']:.1f} s "

@@ -152,3 +152,11 @@ def test_the_shipped_learned_tuner_is_not_worse_than_the_paper_rule_on_the_paper
         for tuner in ("pi-only", "pi-ff", "paper", "adaptive", "design", "best-constant", "p-type", "rl-ppo", "rl-sac"):
             assert (split, tuner) in rows
     assert {r["seeds"] for r in document["rows"] if r["tuner"].startswith("rl-")} == {5}
+
+
+def test_train_cli_prints_only_json_on_stdout(tmp_path, capsys):
+    code = cli.main(["train", "--algo", "ppo", "--total-timesteps", "64", "--n-envs", "1", "--vec-env", "dummy",
+                     "--eval-freq", "100000", "--out", str(tmp_path / "run"), "--json"])
+    assert code == 0
+    summary = json.loads(capsys.readouterr().out)  # the progress bar went to stderr
+    assert summary["num_timesteps"] >= 64 and (tmp_path / "run" / "model.zip").exists()
