@@ -22,6 +22,7 @@ QUIET = SimConfig(sensor=SensorParams(position_noise_m=0.0, orientation_noise_ra
 twists = st.tuples(st.floats(-1.0, 1.0), st.floats(-1.0, 1.0), st.floats(-0.6, 0.6))  # inside the 2 m/s limit
 
 
+@settings(deadline=None)  # the first example may load or compile the numba kernel
 @given(twists)
 def test_inverse_then_forward_kinematics_recovers_the_twist(twist):
     angles, speeds, scale = wheel_setpoints(twist)
@@ -59,6 +60,7 @@ def test_a_wheel_keeps_its_angle_at_zero_speed():
     np.testing.assert_array_equal(speeds, 0.0)
 
 
+@settings(deadline=None)
 @given(st.tuples(st.floats(-6.0, 6.0), st.floats(-6.0, 6.0), st.floats(-4.0, 4.0)).filter(
     lambda t: math.hypot(t[0], t[1]) + abs(t[2]) * 0.85 > 2.5))
 def test_desaturation_keeps_the_direction_of_motion(twist):
