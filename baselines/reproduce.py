@@ -8,9 +8,8 @@ degrees (Table 1 does not state its unit; degrees is the likely one, see the REA
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -20,6 +19,7 @@ from odv_env import OuterLoopParams, SimConfig, Trial
 
 from . import plots
 from .io import write_json, write_text
+from .tuners import PlainUpdateRule
 
 TABLE_1 = np.array([
     [0.1852, 0.1057, 0.1436],
@@ -45,31 +45,20 @@ def _axes(values: np.ndarray) -> dict[str, float]:
     return {k: float(v) for k, v in zip(AXIS_KEYS, values)}
 
 
-@dataclass(frozen=True)
-class LongRunLaw:
-    """One law of the long run: a schedule and the law it drives."""
-
-    label: str
-    schedule: ilc.Schedule
-    law: Callable[[ilc.Settings], ilc.Law] | None = None
-
-
-def long_run_laws() -> list[LongRunLaw]:
+def long_run_laws() -> dict[str, ilc.Schedule]:
     """The plain update (eq. 3, T_L = 0, no advance), LSI² as in the paper, LSI² without the advance."""
-    return [
-        LongRunLaw("plain update (eq. 3), γ 0.5 then 0.25", ilc.PaperRule(advance=0),
-                   lambda s: ilc.PType(s.gamma, advance=0)),
-        LongRunLaw("LSI², paper settings", ilc.PaperRule()),
-        LongRunLaw("LSI², no phase advance", ilc.PaperRule(advance=0)),
-    ]
+    return {
+        "plain update (eq. 3), γ 0.5 then 0.25": PlainUpdateRule(),
+        "LSI², paper settings": ilc.PaperRule(),
+        "LSI², no phase advance": ilc.PaperRule(advance=0),
+    }
 
 
 def run_ilc(trajectory: odv_env.Trajectory, schedule: ilc.Schedule, iterations: int, seed: int,
-            config: SimConfig | None = None, law: Callable[[ilc.Settings], ilc.Law] | None = None,
-            ) -> tuple[ilc.History, Trial]:
+            config: SimConfig | None = None) -> tuple[ilc.History, Trial]:
     """Run `iterations` ILC updates on the vehicle, pass i seeded by (seed, i)."""
     trial = Trial(trajectory, config or SimConfig(), seed=seed)
-    history = ilc.run(trial, schedule, iterations, shape=(trajectory.n, 3), law=law, dt=trajectory.dt)
+    history = ilc.run(trial, schedule, iterations, shape=(trajectory.n, 3), dt=trajectory.dt)
     return history, trial
 
 
@@ -97,12 +86,12 @@ def reproduce(seed: int = 0, iterations: int = 5, long_iterations: int = 50) -> 
 
     long_runs = {}
     long_sigma = {}
-    for entry in long_run_laws():
-        h, _ = run_ilc(trajectory, entry.schedule, long_iterations, seed, law=entry.law)
+    for label, schedule in long_run_laws().items():
+        h, _ = run_ilc(trajectory, schedule, long_iterations, seed)
         s = _in_degrees(h.sigma)
-        long_sigma[entry.label] = s
+        long_sigma[label] = s
         best = int(np.argmin(s[:, 0]))
-        long_runs[entry.label] = {
+        long_runs[label] = {
             "sigma_first": _axes(s[0]), "sigma_best": _axes(s[best]), "best_iteration_x": best,
             "sigma_last": _axes(s[-1]), "diverged": bool(h.diverged),
             "sigma_x_by_iteration": [float(v) for v in s[:, 0]],

@@ -139,7 +139,7 @@ def make_schedule_tuner(spec: str, best_constant: tuple[float, float] | None = N
         return ScheduleTuner("design", ilc.DesignRule(advance=PAPER_ADVANCE, **common))
     if spec == "p-type":
         # The plain update (eq. 3): T_L = 0 and no advance, γ as in the paper's rule.
-        return ScheduleTuner("p-type", _PlainUpdate())
+        return ScheduleTuner("p-type", PlainUpdateRule())
     if spec.startswith("constant:"):
         gamma, t_l = _pair(spec)
         return ScheduleTuner(f"constant:{gamma:g},{t_l:g}", ilc.ConstantRule(gamma, t_l, PAPER_ADVANCE, **common))
@@ -153,8 +153,9 @@ def make_schedule_tuner(spec: str, best_constant: tuple[float, float] | None = N
 
 
 @dataclass(frozen=True)
-class _PlainUpdate:
-    """γ 0.5 then 0.25 with T_L = 0 and no advance (with T_L = 0 the LSI² filter is the identity)."""
+class PlainUpdateRule:
+    """The plain update (eq. 3) on the paper's gains: γ 0.5 then 0.25, T_L = 0 (the LSI² filter is
+    then the identity) and no advance. The benchmark's `p-type` row and the reproduction's long run."""
 
     def next_settings(self, history: Any) -> ilc.Settings:
         gamma = 0.5 if len(history) == 1 else 0.25
