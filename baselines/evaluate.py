@@ -25,7 +25,7 @@ import ilc
 import odv_env  # noqa: F401  (registers the environment ids)
 
 from .io import write_json
-from .tuners import ScheduleTuner, Tuner, make_schedule_tuner
+from .tuners import Tuner, make_schedule_tuner
 
 ENV_ID = "ODV-ZPathILC-v0"
 ITERATIONS = 10
@@ -155,7 +155,3 @@ def best_constant(episodes: int = 8, seed: int = 0, iterations: int = ITERATIONS
 
 def episodes_to_json(episodes: Sequence[Episode]) -> list[dict[str, Any]]:
     return [asdict(e) for e in episodes]
-
-
-def is_rule(tuner: Tuner) -> bool:
-    return isinstance(tuner, ScheduleTuner)
