@@ -12,14 +12,18 @@ Modules:
     design     eq. (6) ``convergence_rate``, eq. (12)-(14) T_L design, the DFT-based ω_c' procedure,
                eq. (16)-(18) γ design, eq. (20) ``speed_limit``; G_c from recorded trials as a DFT
                ratio (``estimate_G_c``) or a causal FIR model (``identify_impulse_response``).
+    constraints  constrained learning: ``Bounds`` (or any projector) and ``Constrained(law, ...)``,
+               whose update stays feasible and may skip masked (saturated) samples.
     schedules  ``Settings`` and the ``Schedule`` rules: ``ConstantRule``, ``PaperRule``,
                ``AdaptiveRule``, ``DesignRule``.
-    driver     ``run(trial, schedule, iterations, ...) -> History``.
-    metrics    σ / RMS / max|e| per pass; AUC, iterations-to-half, divergence per learning curve.
+    driver     the one learning step ``Learner.step(history, trial, settings)`` (law, constraint,
+               mask, ``Divergence`` rule) and ``run(trial, schedule, iterations, ...) -> History``.
+    metrics    σ / RMS / max|e| per pass; AUC, iterations-to-half, divergence per learning curve:
+               the one definition the evaluation, benchmark and sweeps use too.
 
 Conventions: time on axis 0, signals ``(n,)`` or ``(n, n_axes)``; ``dt`` in seconds (default 0.01);
 per-axis parameters are a scalar or one value per axis; T_L (``t_l``) in seconds, M and advance in
-samples. Nothing here knows about vehicles.
+samples (``samples``, ``boxcar_length`` and ``boxcar_t_l`` convert). Nothing here knows about vehicles.
 
 Not here: plant models (the package only sees trials), multi-axis coupling in the laws (each axis is
 learned on its own, as in the paper), and an H∞/μ-synthesis Q-filter design.
@@ -39,12 +43,16 @@ from .design import (
     speed_limit,
     t_l_from_bandwidth,
 )
-from .driver import History, IterationRecord, run
+from .constraints import Bounds, Constrained
+from .driver import Divergence, History, IterationRecord, Learner, TrialFunction, run
 from .filters import (
     H,
     H_single,
     advance,
     boxcar_filtfilt,
+    boxcar_length,
+    boxcar_t_l,
+    samples,
     boxcar_response,
     frequency_response,
     local_integration,
@@ -73,6 +81,9 @@ __all__ = [
     "lsi2",
     "local_integration",
     "boxcar_filtfilt",
+    "boxcar_length",
+    "boxcar_t_l",
+    "samples",
     "advance",
     "H",
     "H_single",
@@ -107,10 +118,16 @@ __all__ = [
     "PaperRule",
     "AdaptiveRule",
     "DesignRule",
+    # constraints
+    "Bounds",
+    "Constrained",
     # driver
     "run",
     "History",
     "IterationRecord",
+    "Learner",
+    "Divergence",
+    "TrialFunction",
     # metrics
     "PassMetrics",
     "pass_metrics",

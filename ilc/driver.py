@@ -1,16 +1,23 @@
-"""The iteration loop: run any ILC schedule and law on any "run one trial" callable.
+"""The iteration loop: one learning step, and a driver that runs any schedule on any trial.
 
-``trial(u_ff) -> (error, u_fb)`` runs one pass with the given feedforward and returns the tracking
-error and the feedback signal (arrays with time on axis 0; ``u_fb`` has ``u_ff``'s shape). The loop
-is the one of Fig. 1:
+``trial(u_ff) -> (error, u_fb)`` -- or ``(error, u_fb, saturated)`` -- runs one pass with the given
+feedforward and returns the tracking error, the feedback signal (arrays with time on axis 0;
+``u_fb`` has ``u_ff``'s shape) and, optionally, a per-sample flag (n,) of where the plant's actuators
+saturated. The loop is the one of Fig. 1:
 
-    iteration 0: run with u_ff⁰ (zeros unless given) -- feedback only
+    iteration 0: run with u_ff⁰ (zeros unless given) -- feedback only       (Learner.start)
     iteration i = 1..K: settings = schedule.next_settings(history)
-                        u_ffⁱ = law(settings).update(u_ffⁱ⁻¹, u_fbⁱ⁻¹, dt)
-                        run the trial with u_ffⁱ
+                        u_ffⁱ = law(settings).update(u_ffⁱ⁻¹, u_fbⁱ⁻¹, dt)  (Learner.step)
+                        projected / masked when the learner is constrained
+                        run the trial with u_ffⁱ, check divergence
 
-and the whole :class:`History` comes back. A non-finite error, feedback or feedforward stops the
-loop and marks the history as diverged, as does (optionally) σ growing past a factor of σ⁰.
+:class:`Learner` owns the step -- the law factory, the input constraint, the learning mask and the
+divergence rule -- so that :func:`run`, the trial-to-trial environment and anything else that learns
+pass after pass do it the same way, and keep the same :class:`History`.
+
+Divergence (:class:`Divergence`): a non-finite feedforward, error or feedback always ends the run;
+optionally, σ of any axis beyond ``sigma_factor`` × its iteration-0 value, or |error| beyond
+``max_abs_error`` (per axis) anywhere in a trial.
 """
 
 from __future__ import annotations
@@ -22,14 +29,16 @@ from typing import overload
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._util import as_signal, check_dt, check_int, check_real
+from ._util import as_signal, check_dt, check_int, check_real, per_axis
+from .constraints import Bounds, Constrained, Projector
 from .laws import Law
 from .metrics import LearningCurveMetrics, PassMetrics, learning_curve_metrics, pass_metrics
 from .schedules import Schedule, Settings
 
-__all__ = ["run", "History", "IterationRecord", "Trial", "LawFactory"]
+__all__ = ["run", "History", "IterationRecord", "Learner", "Divergence", "TrialFunction", "LawFactory"]
 
-Trial = Callable[[np.ndarray], tuple[ArrayLike, ArrayLike]]
+TrialFunction = Callable[[np.ndarray], tuple[ArrayLike, ...]]
+"""``trial(u_ff) -> (error, u_fb)`` or ``(error, u_fb, saturated)``: one pass of the plant."""
 LawFactory = Callable[[Settings], Law]
 
 
@@ -43,7 +52,8 @@ def _frozen_copy(a: ArrayLike, name: str) -> np.ndarray:
 class IterationRecord:
     """One trial: the settings that produced its u_ff (None for iteration 0), its signals, metrics.
 
-    The arrays are read-only copies. ``dt`` is the sampling period in seconds.
+    The arrays are read-only copies. ``dt`` is the sampling period in seconds. ``saturated`` (n,)
+    bool is where the trial reported actuator saturation, or None when the trial reports none.
     """
 
     iteration: int
@@ -53,6 +63,7 @@ class IterationRecord:
     error: np.ndarray
     metrics: PassMetrics
     dt: float = 0.01
+    saturated: np.ndarray | None = None
 
     @property
     def sigma(self) -> np.ndarray:
@@ -75,10 +86,18 @@ class IterationRecord:
         u_fb: ArrayLike,
         error: ArrayLike,
         dt: float = 0.01,
+        saturated: ArrayLike | None = None,
     ) -> IterationRecord:
         """Build a record (copies and freezes the arrays, computes the metrics)."""
         err = _frozen_copy(error, "error")
-        return cls(iteration, settings, _frozen_copy(u_ff, "u_ff"), _frozen_copy(u_fb, "u_fb"), err, pass_metrics(err), dt)
+        sat = None
+        if saturated is not None:
+            sat = np.array(saturated, dtype=bool, copy=True).reshape(-1)
+            if sat.shape[0] != err.shape[0]:
+                raise ValueError(f"saturated has {sat.shape[0]} samples but the error has {err.shape[0]}")
+            sat.setflags(write=False)
+        return cls(iteration, settings, _frozen_copy(u_ff, "u_ff"), _frozen_copy(u_fb, "u_fb"), err, pass_metrics(err),
+                   dt, sat)
 
 
 @dataclass
@@ -156,8 +175,127 @@ def _finite(*arrays: np.ndarray) -> bool:
     return all(bool(np.all(np.isfinite(a))) for a in arrays)
 
 
+@dataclass(frozen=True)
+class Divergence:
+    """When a learning run has diverged, checked after every trial (a non-finite signal always counts).
+
+    sigma_factor: any axis's σ beyond this factor (> 1) times its iteration-0 σ; None: not checked.
+    max_abs_error: per-axis limit on |error| anywhere in a trial (inf: that axis unchecked); None:
+        not checked.
+    """
+
+    sigma_factor: float | None = None
+    max_abs_error: float | tuple[float, ...] | None = None
+
+    def __post_init__(self) -> None:
+        if self.sigma_factor is not None:
+            object.__setattr__(self, "sigma_factor",
+                               float(check_real(self.sigma_factor, "sigma_factor", low=1.0, low_open=True)))
+        if self.max_abs_error is not None:
+            limit = np.atleast_1d(np.asarray(self.max_abs_error, dtype=float))
+            if limit.ndim != 1 or np.isnan(limit).any() or np.any(limit <= 0):
+                raise ValueError(f"max_abs_error must be > 0 (one value or one per axis), got {self.max_abs_error!r}")
+            object.__setattr__(self, "max_abs_error", tuple(limit.tolist()) if limit.size > 1 else float(limit[0]))
+
+    def reason(self, history: History, record: IterationRecord) -> str:
+        """Why ``record`` (about to join ``history``) counts as diverged; "" when it does not."""
+        if not _finite(record.error, record.u_fb):
+            return "non-finite error or feedback"
+        if self.max_abs_error is not None:
+            n_axes = 1 if record.error.ndim == 1 else record.error.shape[1]
+            limit = per_axis(self.max_abs_error, n_axes, "max_abs_error")
+            if np.any(np.atleast_1d(record.max_abs) > limit):
+                return f"|error| beyond {_fmt(self.max_abs_error)}"
+        if self.sigma_factor is not None and len(history) > 0:
+            s0, si = np.atleast_1d(history[0].sigma), np.atleast_1d(record.sigma)
+            if np.any((s0 > 0) & (si > self.sigma_factor * s0)):
+                return f"σ grew past {self.sigma_factor:g}× its iteration-0 value"
+        return ""
+
+
+def _fmt(value: float | tuple[float, ...]) -> str:
+    return f"{value:g}" if isinstance(value, float) else "(" + ", ".join(f"{v:g}" for v in value) + ")"
+
+
+@dataclass(frozen=True, eq=False)
+class Learner:
+    """How a learning loop turns settings into the next trial: the one learning step.
+
+    law: ``settings -> law`` (e.g. ``lambda s: PType(s.gamma, s.advance)``); None: ``settings.law()``,
+        the LSI² law of eq. (1)/(4).
+    constraint: :class:`ilc.constraints.Bounds` or any projector; every new feedforward is projected
+        onto it (None: unconstrained, the paper's update).
+    mask_saturated: learn nothing at the samples where the previous trial reported saturation (its
+        ``saturated`` flags; ignored for trials that report none).
+    divergence: the :class:`Divergence` rule (default: non-finite signals only).
+    """
+
+    law: LawFactory | None = None
+    constraint: Bounds | Projector | None = None
+    mask_saturated: bool = False
+    divergence: Divergence = field(default_factory=Divergence)
+
+    @property
+    def constrained(self) -> bool:
+        return self.constraint is not None or self.mask_saturated
+
+    def start(self, trial: TrialFunction, u_ff0: ArrayLike, dt: float = 0.01) -> History:
+        """Iteration 0: run ``trial`` with ``u_ff0`` (zeros for the paper's feedback-only run)."""
+        dt = check_dt(dt)
+        u_ff = as_signal(u_ff0, "u_ff0").copy()
+        if u_ff.ndim not in (1, 2) or u_ff.shape[0] < 1:
+            raise ValueError(f"u_ff must have shape (n,) or (n, n_axes), got {u_ff.shape}")
+        history = History(dt=dt)
+        self._run_trial(history, trial, u_ff, None)
+        return history
+
+    def next_feedforward(self, history: History, settings: Settings) -> np.ndarray:
+        """The feedforward the update with ``settings`` gives after the latest record."""
+        prev = history[-1]
+        law = (self.law or Settings.law)(settings)
+        if not self.constrained:
+            return np.asarray(law.update(prev.u_ff, prev.u_fb, dt=history.dt), dtype=float)
+        mask = None if not (self.mask_saturated and prev.saturated is not None) else ~prev.saturated
+        return Constrained(law, self.constraint).update(prev.u_ff, prev.u_fb, dt=history.dt, mask=mask)
+
+    def step(self, history: History, trial: TrialFunction, settings: Settings) -> IterationRecord | None:
+        """One learning iteration: update with ``settings``, run the trial, append its record.
+
+        Returns the new record (also ``history[-1]``), or None when the update itself was not finite
+        (no trial is run then). ``history.diverged`` says whether the run must stop.
+        """
+        if history.diverged:
+            raise RuntimeError(f"the run diverged at iteration {history.diverged_at} ({history.reason}): "
+                               "no further step")
+        if not isinstance(settings, Settings):
+            raise TypeError(f"settings must be ilc.Settings, got {type(settings).__name__}")
+        u_ff = self.next_feedforward(history, settings)
+        if not _finite(u_ff):
+            history.diverged, history.diverged_at, history.reason = True, len(history), "non-finite feedforward"
+            return None
+        return self._run_trial(history, trial, u_ff, settings)
+
+    def _run_trial(self, history: History, trial: TrialFunction, u_ff: np.ndarray,
+                   settings: Settings | None) -> IterationRecord:
+        out = tuple(trial(u_ff.copy()))
+        if len(out) not in (2, 3):
+            raise ValueError(f"trial must return (error, u_fb) or (error, u_fb, saturated), got {len(out)} values")
+        record = IterationRecord.from_trial(len(history), settings, u_ff, out[1], out[0], history.dt,
+                                            out[2] if len(out) == 3 else None)
+        if record.u_fb.shape != u_ff.shape or record.error.shape[0] != u_ff.shape[0]:
+            raise ValueError(
+                f"trial returned error {record.error.shape} and u_fb {record.u_fb.shape} for u_ff {u_ff.shape}: "
+                "u_fb must match u_ff and error must have the same number of samples"
+            )
+        reason = self.divergence.reason(history, record)
+        history.records.append(record)
+        if reason:
+            history.diverged, history.diverged_at, history.reason = True, record.iteration, reason
+        return record
+
+
 def run(
-    trial: Trial,
+    trial: TrialFunction,
     schedule: Schedule,
     iterations: int,
     u_ff0: ArrayLike | None = None,
@@ -166,67 +304,42 @@ def run(
     shape: int | tuple[int, ...] | None = None,
     dt: float = 0.01,
     divergence_factor: float | None = None,
+    learner: Learner | None = None,
 ) -> History:
     """Run ``iterations`` ILC updates after a first trial with ``u_ff0``; return the :class:`History`.
 
     Args:
-        trial: ``trial(u_ff) -> (error, u_fb)``; ``u_fb`` must have ``u_ff``'s shape, ``error`` the
-            same number of samples.
+        trial: ``trial(u_ff) -> (error, u_fb)`` or ``(error, u_fb, saturated)``; ``u_fb`` must have
+            ``u_ff``'s shape, ``error`` the same number of samples.
         schedule: picks each update's :class:`Settings` from the history so far.
         iterations: number K of learning updates (and trials after the first), >= 0.
         u_ff0: the first trial's feedforward; ``None`` means zeros of ``shape`` (the paper's
             feedback-only first run). One of the two is required: the driver never guesses the
             signal length.
-        law: a factory ``settings -> law`` (e.g. ``lambda s: PType(s.gamma, s.advance)``); ``None``
-            uses ``settings.law()``, the LSI² law of eq. (1)/(4).
+        law: shortcut for ``Learner(law=law)``: a factory ``settings -> law``.
         shape: ``n`` or ``(n, n_axes)`` when ``u_ff0`` is None.
         dt: sampling period in seconds, passed to the law and recorded.
-        divergence_factor: if given (> 1), also stop as diverged when any axis's σ exceeds this
-            factor times its iteration-0 σ.
+        divergence_factor: shortcut for ``Learner(divergence=Divergence(sigma_factor=...))``.
+        learner: the whole learning step (law, constraint, mask, divergence); excludes the two
+            shortcuts.
     """
     iterations = check_int(iterations, "iterations", low=0)
-    dt = check_dt(dt)
-    if divergence_factor is not None:
-        divergence_factor = float(check_real(divergence_factor, "divergence_factor", low=1.0, low_open=True))
+    if learner is None:
+        learner = Learner(law=law, divergence=Divergence(sigma_factor=divergence_factor))
+    elif law is not None or divergence_factor is not None:
+        raise ValueError("give either learner= or the law=/divergence_factor= shortcuts, not both")
     if u_ff0 is None:
         if shape is None:
             raise ValueError("pass u_ff0 or shape=(n,) / (n, n_axes) so the first feedforward can be zeros")
-        u_ff = np.zeros(shape, dtype=float)
-    else:
-        if shape is not None and np.shape(u_ff0) != tuple(np.atleast_1d(shape)):
-            raise ValueError(f"u_ff0 has shape {np.shape(u_ff0)} but shape={shape} was given")
-        u_ff = as_signal(u_ff0, "u_ff0").copy()
-    if u_ff.ndim not in (1, 2) or u_ff.shape[0] < 1:
-        raise ValueError(f"u_ff must have shape (n,) or (n, n_axes), got {u_ff.shape}")
-    make_law: LawFactory = law if law is not None else Settings.law
-
-    history = History(dt=dt)
-    settings: Settings | None = None
-    for i in range(iterations + 1):
-        if i > 0:
-            settings = schedule.next_settings(history)
-            if not isinstance(settings, Settings):
-                raise TypeError(f"schedule.next_settings must return Settings, got {type(settings).__name__}")
-            prev = history[-1]
-            u_ff = np.asarray(make_law(settings).update(prev.u_ff, prev.u_fb, dt=dt), dtype=float)
-            if not _finite(u_ff):
-                history.diverged, history.diverged_at, history.reason = True, i, "non-finite feedforward"
-                break
-        error, u_fb = trial(u_ff.copy())
-        record = IterationRecord.from_trial(i, settings, u_ff, u_fb, error, dt)
-        if record.u_fb.shape != u_ff.shape or record.error.shape[0] != u_ff.shape[0]:
-            raise ValueError(
-                f"trial returned error {record.error.shape} and u_fb {record.u_fb.shape} for u_ff {u_ff.shape}: "
-                "u_fb must match u_ff and error must have the same number of samples"
-            )
-        history.records.append(record)
-        if not _finite(record.error, record.u_fb):
-            history.diverged, history.diverged_at, history.reason = True, i, "non-finite error or feedback"
+        u_ff0 = np.zeros(shape, dtype=float)
+    elif shape is not None and np.shape(u_ff0) != tuple(np.atleast_1d(shape)):
+        raise ValueError(f"u_ff0 has shape {np.shape(u_ff0)} but shape={shape} was given")
+    history = learner.start(trial, u_ff0, dt)
+    for _ in range(iterations):
+        if history.diverged:
             break
-        if divergence_factor is not None and i > 0:
-            s0, si = np.atleast_1d(history[0].sigma), np.atleast_1d(record.sigma)
-            if np.any((s0 > 0) & (si > divergence_factor * s0)):
-                history.diverged, history.diverged_at = True, i
-                history.reason = f"σ grew past {divergence_factor:g}× its iteration-0 value"
-                break
+        settings = schedule.next_settings(history)
+        if not isinstance(settings, Settings):
+            raise TypeError(f"schedule.next_settings must return Settings, got {type(settings).__name__}")
+        learner.step(history, trial, settings)
     return history

@@ -14,20 +14,28 @@ What is here (time is axis 0 unless ``axis`` says otherwise; ``dt`` is the sampl
   :func:`boxcar_response`, :func:`lsi2_response`, :func:`frequency_response` -- the exact responses of
   the discrete filters, for design and tests.
 
-Edge policy (the first and last 2M samples)
--------------------------------------------
-Eq. (4) needs samples up to 2M before the first and after the last one. ``lsi2`` and
-``local_integration`` offer two policies; the default is ``edge="odd"``:
+Edge policy (the first and last samples)
+----------------------------------------
+Eq. (4) needs samples up to 2M before the first and after the last one. Three policies; the
+filters' default is ``edge="odd"``:
 
-``"odd"`` (default): point reflection about the end sample, ``u(-j) = 2u(0) - u(j)`` (and likewise at
-the end). This is what MATLAB's ``filtfilt`` -- the paper's implementation -- and scipy's ``filtfilt``
-do, so ``lsi2(u, M)`` equals ``boxcar_filtfilt(u, 2M+1, passes=1)`` to rounding *everywhere*, ends
-included, and the "eq4" and "filtfilt" variants of the law differ only in the number of passes. It
-reproduces constants *and straight lines* exactly: on a 30 s pass where u_fb is nonzero and sloping at
-t = 30 s, the end of the update keeps both level and slope -- no spurious edge transient and no edge
-time shift. The price: the smoothing fades out towards the end sample (``out[0] == u[0]``), so noise
-in the first and last few samples is passed unattenuated, and the output is not bounded by max|u|
-(at most 3·max|u|).
+``"odd"`` (default, the paper's): point reflection about the end sample, ``u(-j) = 2u(0) - u(j)``
+(and likewise at the end). This is what MATLAB's ``filtfilt`` -- the paper's implementation -- and
+scipy's ``filtfilt`` do, so ``lsi2(u, M)`` equals ``boxcar_filtfilt(u, 2M+1, passes=1)`` to rounding
+*everywhere*, ends included, and the "eq4" and "filtfilt" variants of the law differ only in the
+number of passes. It reproduces constants *and straight lines* exactly. The price: the end sample
+is the pivot of the reflection, so ``out[0] == u[0]``: noise in the first and last samples passes
+unattenuated (noise gain ≈ 1 at the end sample against ≈ 0.09 inside for the paper's N = 60 twice),
+and the output is not bounded by max|u| (at most 3·max|u|).
+
+``"fitted"``: point reflection about the end value of the least-squares straight line through the
+last (first) ``min(4N - 3, n)`` samples -- the support of two forward-backward passes of the boxcar
+of length N (N = 2M+1 for eq. (4)). Constants and straight lines are still reproduced exactly (the
+fitted line *is* the signal then), but the pivot is now an average, so white noise is attenuated at
+the ends too: for the paper's N = 60 twice, the largest noise gain is 1.5x the interior's instead
+of 11x (``tests/ilc/test_ilc_filters.py`` measures it). This is the learning loop's default end
+treatment (see :mod:`ilc.driver`), because the phase advance holds the last filtered sample over
+the last ``advance`` samples and the ILC integrates it every trial.
 
 ``"renormalise"``: the kernel is truncated to the available samples and re-scaled to unit sum (an
 edge-truncated weighted average). DC gain is 1 everywhere (a constant stays constant), the output is a
@@ -36,6 +44,13 @@ average is one-sided: a ramp is biased by about its slope times 2M/3 samples at 
 
 Neither zero-padding (pulls a nonzero end value towards 0: a spurious edge transient that the ILC
 would then learn) nor "no output at the ends" is offered.
+
+Cost: the boxcar passes (and so eq. (4) with a reflecting edge) run as differences of cumulative
+sums, O(n) whatever N: a 3001-sample, 3-axis signal costs the same at T_L = 0.1 s and 1 s.
+
+T_L and the filter lengths: M = round(T_L/dt) (:func:`samples`), and the paper's boxcar length
+N = round(2 T_L/dt) + 1 (:func:`boxcar_length`), whose inverse is T_L = (N - 1) dt / 2
+(:func:`boxcar_t_l`); the one place where these conversions are written.
 """
 
 from __future__ import annotations
@@ -44,7 +59,6 @@ from typing import Literal
 
 import numpy as np
 import scipy.ndimage
-import scipy.signal
 import scipy.special
 from numpy.typing import ArrayLike
 
@@ -52,6 +66,10 @@ from ._util import as_signal, check_choice, check_dt, check_int, check_real
 
 __all__ = [
     "Edge",
+    "EDGES",
+    "samples",
+    "boxcar_length",
+    "boxcar_t_l",
     "lsi2",
     "local_integration",
     "boxcar_filtfilt",
@@ -65,8 +83,27 @@ __all__ = [
     "frequency_response",
 ]
 
-Edge = Literal["odd", "renormalise"]
-EDGES: tuple[str, ...] = ("odd", "renormalise")
+Edge = Literal["odd", "fitted", "renormalise"]
+EDGES: tuple[str, ...] = ("odd", "fitted", "renormalise")
+
+
+# --------------------------------------------------------------------------------------------
+# T_L <-> samples
+# --------------------------------------------------------------------------------------------
+def samples(t_l: float, dt: float = 0.01) -> int:
+    """M = T_L/T_s rounded to the nearest sample (eq. (4): T_L/T_s = M)."""
+    return int(np.rint(float(t_l) / check_dt(dt)))
+
+
+def boxcar_length(t_l: float, dt: float = 0.01) -> int:
+    """The paper's boxcar length for a half-width T_L: N = round(2 T_L/dt) + 1 (N = 2M+1 on whole
+    samples; the paper's N = 60 is T_L = 0.295 s)."""
+    return int(np.rint(2.0 * float(t_l) / check_dt(dt))) + 1
+
+
+def boxcar_t_l(N: int, dt: float = 0.01) -> float:
+    """The half-width T_L [s] of a boxcar of N samples, (N - 1) dt / 2: the inverse of :func:`boxcar_length`."""
+    return (check_int(N, "N", low=1) - 1) * check_dt(dt) / 2.0
 
 
 # --------------------------------------------------------------------------------------------
@@ -92,6 +129,65 @@ def lsi2_kernel(M: int) -> np.ndarray:
 # --------------------------------------------------------------------------------------------
 # filters
 # --------------------------------------------------------------------------------------------
+def _end_pivots(x: np.ndarray, edge: str, support: int) -> tuple[np.ndarray, np.ndarray]:
+    """The values the reflecting edges pivot about, at the first and the last sample (``x`` is (n, k)).
+
+    ``"odd"``: the end samples themselves. ``"fitted"``: the end values of the least-squares lines
+    through the first and the last ``min(support, n)`` samples.
+    """
+    if edge == "odd":
+        return x[:1], x[-1:]
+    w = min(support, x.shape[0])
+    t = np.arange(w) - (w - 1) / 2.0
+    tt = float(t @ t)
+    ends = []
+    for seg, t_end in ((x[:w], t[0]), (x[-w:], t[-1])):
+        mean = seg.mean(axis=0)
+        slope = (t @ (seg - mean)) / tt if tt > 0 else np.zeros_like(mean)
+        ends.append((mean + slope * t_end)[None])
+    return ends[0], ends[1]
+
+
+def _reflect(x: np.ndarray, half: int, pivots: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """``x`` (n, k) extended by ``half`` samples at each end, point-reflected about the pivots."""
+    left = 2.0 * pivots[0] - x[half:0:-1]
+    right = 2.0 * pivots[1] - x[-2 : -half - 2 : -1]
+    return np.concatenate([left, x, right], axis=0)
+
+
+def _boxcar_pass(x: np.ndarray, N: int, edge: str) -> np.ndarray:
+    """One forward-backward pass of the length-N boxcar along axis 0 of ``x`` (n, k), reflecting edges.
+
+    Equals ``scipy.signal.filtfilt(ones(N)/N, 1, x, padtype="odd")`` (for ``edge="odd"``) to rounding,
+    in O(n): the signal is reflected by N-1 samples at each end (enough: the forward pass reaches N-1
+    back, the backward pass N-1 ahead, so filtfilt's longer padding and its initial conditions never
+    reach the kept samples), and both moving averages are differences of cumulative sums. The mean is
+    taken out first so that the sums stay small (rounding ~1e-15 relative).
+    """
+    if N == 1:
+        return x.copy()
+    half = N - 1
+    ext = _reflect(x, half, _end_pivots(x, edge, 4 * N - 3))
+    mean = x.mean(axis=0)
+    ext -= mean
+    zero = np.zeros((1,) + x.shape[1:])
+    c = np.concatenate([zero, np.cumsum(ext, axis=0)])
+    forward = c[N:] - c[:-N]  # N x the causal average, at ext samples N-1 .. end
+    c = np.concatenate([zero, np.cumsum(forward, axis=0)])
+    out = (c[N:] - c[:-N]) * (1.0 / (N * N))  # the anti-causal average of the forward pass
+    out += mean
+    return out
+
+
+def _check_reflection(edge: str, reach: int, n: int, what: str) -> None:
+    if edge != "renormalise" and reach > n - 1:
+        raise ValueError(
+            f"{what}: the kernel reaches {reach} samples beyond each end, but a reflecting edge on a "
+            f"signal of n={n} samples can supply at most n-1={n - 1}; use a smaller M or "
+            f"edge='renormalise'"
+        )
+
+
 def _symmetric_fir(u: ArrayLike, kernel: np.ndarray, axis: int, edge: str, what: str) -> np.ndarray:
     """Apply a centred, symmetric, odd-length FIR ``kernel`` along ``axis`` with the given edge policy."""
     check_choice(edge, "edge", EDGES)
@@ -100,17 +196,9 @@ def _symmetric_fir(u: ArrayLike, kernel: np.ndarray, axis: int, edge: str, what:
     half = (kernel.size - 1) // 2
     if half == 0:
         return np.moveaxis(x.copy(), 0, axis)
-    if edge == "odd":
-        if half > n - 1:
-            raise ValueError(
-                f"{what}: the kernel reaches {half} samples beyond each end, but odd reflection of a "
-                f"signal of n={n} samples can supply at most n-1={n - 1}; use a smaller M or "
-                f"edge='renormalise'"
-            )
-        # point reflection about the end samples keeps constants and straight lines intact
-        left = 2.0 * x[:1] - x[half:0:-1]
-        right = 2.0 * x[-1:] - x[-2 : -half - 2 : -1]
-        padded = np.concatenate([left, x, right], axis=0)
+    _check_reflection(edge, half, n, what)
+    if edge != "renormalise":
+        padded = _reflect(x, half, _end_pivots(x, edge, 2 * kernel.size - 1))
         out = scipy.ndimage.convolve1d(padded, kernel, axis=0, mode="constant", cval=0.0)[half : half + n]
     else:
         # zero outside the signal, then divide by the kernel mass that fell inside: the truncated,
@@ -121,30 +209,45 @@ def _symmetric_fir(u: ArrayLike, kernel: np.ndarray, axis: int, edge: str, what:
     return np.moveaxis(out, 0, axis)
 
 
+def _boxcar_passes(u: ArrayLike, N: int, passes: int, axis: int, edge: str) -> np.ndarray:
+    """``passes`` forward-backward boxcar passes of length N along ``axis`` (reflecting edges, O(n))."""
+    x = np.moveaxis(as_signal(u), axis, 0)
+    shape = x.shape
+    cols = x.reshape(shape[0], -1)
+    for _ in range(passes):
+        cols = _boxcar_pass(cols, N, edge)
+    return np.moveaxis(cols.reshape(shape), 0, axis)
+
+
 def lsi2(u: ArrayLike, M: int, axis: int = 0, edge: Edge = "odd") -> np.ndarray:
     """Local symmetrical double integration of ``u`` over ±M samples, eq. (4) (T_L = M·dt).
 
     Returns a new float array of ``u``'s shape. ``M = 0`` returns a copy of ``u``. The frequency
     response away from the ends is ``lsi2_response(ω, M, dt)`` ≈ ``H(ω, M·dt)``.
 
-    Edges: see the module docstring. With ``edge="odd"`` (default) M must satisfy 2M <= n-1
-    (2M+1 <= n); with ``edge="renormalise"`` any M works (for 4M+1 > n every output sample is a
+    Edges: see the module docstring. With a reflecting edge (``"odd"``, default, or ``"fitted"``) M
+    must satisfy 2M <= n-1 (2M+1 <= n); with ``edge="renormalise"`` any M works (for 4M+1 > n every output sample is a
     weighted average of the whole signal).
     """
     M = check_int(M, "M", low=0)
-    return _symmetric_fir(u, lsi2_kernel(M), axis, edge, f"lsi2 with M={M}")
+    check_choice(edge, "edge", EDGES)
+    if edge == "renormalise":
+        return _symmetric_fir(u, lsi2_kernel(M), axis, edge, f"lsi2 with M={M}")
+    # one forward-backward pass of the length-2M+1 boxcar *is* eq. (4) (reflecting edges included)
+    _check_reflection(edge, 2 * M, np.shape(u)[axis] if np.ndim(u) else 1, f"lsi2 with M={M}")
+    return _boxcar_passes(u, 2 * M + 1, 1, axis, edge)
 
 
 def local_integration(u: ArrayLike, M: int, axis: int = 0, edge: Edge = "odd") -> np.ndarray:
     """Single local symmetrical integration (centred boxcar of length 2M+1): H'(ω, M·dt) of Remark 3.1.
 
-    Same edge policy as :func:`lsi2`; with ``edge="odd"`` M must satisfy M <= n-1.
+    Same edge policy as :func:`lsi2`; with a reflecting edge M must satisfy M <= n-1.
     """
     M = check_int(M, "M", low=0)
     return _symmetric_fir(u, boxcar_kernel(2 * M + 1), axis, edge, f"local_integration with M={M}")
 
 
-def boxcar_filtfilt(u: ArrayLike, N: int, passes: int = 2, axis: int = 0) -> np.ndarray:
+def boxcar_filtfilt(u: ArrayLike, N: int, passes: int = 2, axis: int = 0, edge: Edge = "odd") -> np.ndarray:
     """The paper's realisation of LSI² (Sec. 4): ``filtfilt(ones(N)/N, 1, u)`` applied ``passes`` times.
 
     One pass is a forward and a backward boxcar of length N (zero phase, response
@@ -152,24 +255,20 @@ def boxcar_filtfilt(u: ArrayLike, N: int, passes: int = 2, axis: int = 0) -> np.
     For odd N = 2M+1 one pass equals :func:`lsi2` ``(u, M)`` everywhere; N may also be even (the
     paper's N = 60), which eq. (4) cannot express.
 
-    Padding: ``scipy.signal.filtfilt`` with ``padtype="odd"`` and ``padlen = 3(N-1)`` -- MATLAB's
-    ``filtfilt`` reflection and length (``nfact = 3*(nfilt-1)``), i.e. what the paper's MATLAB code
-    did. For this FIR filter any ``padlen >= N-1`` gives the same output (the initial-condition
-    transient dies inside the padding), so on a short signal padlen is cut to n-1; N <= n is required.
+    Edges: ``"odd"`` (default) is MATLAB's and scipy's ``filtfilt`` (``padtype="odd"``): with it the
+    result equals ``scipy.signal.filtfilt(b, 1, u, padtype="odd", padlen=min(3(N-1), n-1))`` -- the
+    paper's MATLAB code -- to rounding (for this FIR filter any padlen >= N-1 gives the same output).
+    ``"fitted"`` pivots the reflection about fitted end values (module docstring). N <= n is
+    required. The cost is O(n), independent of N (cumulative sums; no ``lfilter_zi`` solve).
     """
     N = check_int(N, "N", low=1)
     passes = check_int(passes, "passes", low=0)
+    check_choice(edge, "edge", ("odd", "fitted"))
     x = as_signal(u)
     n = x.shape[axis]
     if N > n:
         raise ValueError(f"N={N} must be at most the number of samples n={n}")
-    if N == 1:
-        return x.copy()
-    b = boxcar_kernel(N)
-    padlen = min(3 * (N - 1), n - 1)
-    for _ in range(passes):
-        x = scipy.signal.filtfilt(b, [1.0], x, axis=axis, padtype="odd", padlen=padlen)
-    return x.copy() if passes == 0 else x
+    return _boxcar_passes(x, N, passes, axis, edge)
 
 
 def advance(u: ArrayLike, steps: int, axis: int = 0) -> np.ndarray:

@@ -30,7 +30,7 @@ from numpy.typing import ArrayLike
 
 from ._util import as_columns, check_choice, check_dt, check_int, check_real, frozen_param, per_axis
 from .design import ImpulseModel
-from .filters import EDGES, Edge, advance, boxcar_filtfilt, local_integration, lsi2
+from .filters import EDGES, Edge, advance, boxcar_filtfilt, boxcar_length, local_integration, lsi2, samples
 
 __all__ = ["Law", "LSI2", "PType", "SingleIntegration", "QFilteredPType", "NormOptimal", "FILTERS"]
 
@@ -49,11 +49,6 @@ class Law(Protocol):
 
 def _set(obj: object, name: str, value: object) -> None:
     object.__setattr__(obj, name, value)  # frozen dataclass: store the validated, hashable form
-
-
-def _samples(t_l: float, dt: float) -> int:
-    """M = T_L/T_s rounded to the nearest sample (eq. (4): T_L/T_s = M)."""
-    return int(np.rint(t_l / dt))
 
 
 def default_passes(filter: str) -> int:
@@ -126,8 +121,9 @@ class LSI2(_AdvancedUpdate):
             be expressed: the paper's N = 60 is T_L = 29.5·dt = 0.295 s.
         passes (all axes): how many times the filter is applied; ``None`` means 1 for "eq4" (eq. (4)
             itself) and 2 for "filtfilt" (the paper's simulation). Response ≈ H(ω, T_L)^passes.
-        edge (all axes): edge policy of "eq4" (see :mod:`ilc.filters`); "filtfilt" always reflects
-            oddly like MATLAB.
+        edge (all axes): the end treatment of either filter (see :mod:`ilc.filters`): ``"odd"``
+            (MATLAB's filtfilt, the paper's), ``"fitted"`` (reflection about fitted end values: no
+            noise amplification at the ends), or ``"renormalise"`` (eq4 only).
     """
 
     gamma: PerAxis
@@ -143,14 +139,16 @@ class LSI2(_AdvancedUpdate):
         _set(self, "advance", frozen_param(self.advance, "advance", **_ADVANCE))
         check_choice(self.filter, "filter", FILTERS)
         check_choice(self.edge, "edge", EDGES)
+        if self.filter == "filtfilt" and self.edge == "renormalise":
+            raise ValueError("edge='renormalise' exists for filter='eq4' only; filtfilt reflects ('odd' or 'fitted')")
         passes = default_passes(self.filter) if self.passes is None else self.passes
         _set(self, "passes", check_int(passes, "passes", low=1))
 
     def _learn(self, u_fb: np.ndarray, j: int, n_axes: int, dt: float) -> np.ndarray:
         t_l = per_axis(self.t_l, n_axes, "t_l")[j]
         if self.filter == "filtfilt":
-            return boxcar_filtfilt(u_fb, int(np.rint(2.0 * t_l / dt)) + 1, passes=self.passes)
-        M = _samples(t_l, dt)
+            return boxcar_filtfilt(u_fb, boxcar_length(t_l, dt), passes=self.passes, edge=self.edge)
+        M = samples(t_l, dt)
         for _ in range(self.passes):
             u_fb = lsi2(u_fb, M, edge=self.edge)
         return u_fb
@@ -192,7 +190,7 @@ class SingleIntegration(_AdvancedUpdate):
         check_choice(self.edge, "edge", EDGES)
 
     def _learn(self, u_fb: np.ndarray, j: int, n_axes: int, dt: float) -> np.ndarray:
-        M = _samples(per_axis(self.t_l, n_axes, "t_l")[j], dt)
+        M = samples(per_axis(self.t_l, n_axes, "t_l")[j], dt)
         return local_integration(u_fb, M, edge=self.edge)
 
 

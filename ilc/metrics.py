@@ -1,9 +1,10 @@
-"""Error metrics of one pass and of a learning curve (DESIGN.md, "Metrics").
+"""Error metrics of one pass and of a learning curve: the project's one definition of each.
 
 Per pass and axis: σ (standard deviation of the error over the pass -- Table 1's figure), RMS and
-max |e|. Per learning curve (σ or RMS against iteration): the final value, the area under the
-curve normalised by iteration 0, the iterations needed to halve the error, monotonicity and a
-divergence flag. :func:`mean_ci` gives a mean with a 95 % Student-t interval for comparisons over
+max |e|. Per learning curve (σ or RMS against iteration, normalised by iteration 0): the final
+value, the area under the curve (AUC: the mean of the normalised curve over iterations 1..K), the
+iterations needed to halve the error, monotonicity and a divergence flag. The evaluation, the
+benchmark and the sweeps score episodes with these functions. :func:`mean_ci` gives a mean with a 95 % Student-t interval for comparisons over
 scenarios and seeds.
 """
 
@@ -97,15 +98,16 @@ def normalised_curve(curve: ArrayLike, iterations: int | None = None) -> np.ndar
 
 
 def auc(curve: ArrayLike, iterations: int | None = None) -> np.ndarray:
-    """Area under the normalised curve per iteration (trapezoid rule, divided by the iterations).
+    """Area under the normalised learning curve: the mean of σ_i/σ_0 over iterations i = 1..K.
 
-    1 means no improvement (or immediate divergence), 0 means the error vanished at once; for a
-    geometric curve ρ^i it is about (1 + ρ)/(2(1 - ρ))/K for K iterations with small ρ^K.
+    Each learning pass counts once (iteration 0 is 1 by definition and says nothing about the
+    tuner): 1 means no improvement (or immediate divergence), 0 means the error vanished at once;
+    for a geometric curve ρ^i it is ρ(1 - ρ^K)/((1 - ρ)K). For [1, 0.5, 0.25] it is 0.375.
     """
     norm = normalised_curve(curve, iterations)
     if norm.shape[0] < 2:
         return np.ones(norm.shape[1:])
-    return np.trapezoid(norm, axis=0) / (norm.shape[0] - 1)
+    return np.mean(norm[1:], axis=0)
 
 
 def iterations_to_half(curve: ArrayLike) -> np.ndarray:

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Literal, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -33,15 +33,14 @@ from .design import (
     omega_c_from_feedback,
     t_l_from_bandwidth,
 )
-from .filters import H
-from .laws import FILTERS, LSI2, default_passes
+from .filters import EDGES, Edge, H, boxcar_t_l
+from .laws import FILTERS, LSI2, FilterKind, default_passes
 
 if TYPE_CHECKING:
     from .driver import IterationRecord
 
 __all__ = ["Settings", "Schedule", "ConstantRule", "PaperRule", "AdaptiveRule", "DesignRule"]
 
-FilterKind = Literal["eq4", "filtfilt"]
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -60,6 +59,7 @@ class Settings:
         advance: phase advance in samples (integer >= 0).
         filter: ``"eq4"`` or ``"filtfilt"``, as in :class:`ilc.laws.LSI2`.
         passes: filter passes (>= 1); ``None`` resolves to 1 for "eq4", 2 for "filtfilt".
+        edge: the filter's end treatment, as in :class:`ilc.laws.LSI2` (default ``"odd"``, the paper's).
 
     Scalars and length-1 sequences broadcast against the other fields; the arrays are read-only.
     """
@@ -69,6 +69,7 @@ class Settings:
     advance: np.ndarray
     filter: FilterKind = "eq4"
     passes: int | None = None
+    edge: Edge = "odd"
 
     def __post_init__(self) -> None:
         gamma = np.atleast_1d(check_real(self.gamma, "gamma", low=0.0))
@@ -87,6 +88,7 @@ class Settings:
         check_choice(self.filter, "filter", FILTERS)
         passes = default_passes(self.filter) if self.passes is None else self.passes
         object.__setattr__(self, "passes", check_int(passes, "passes", low=1))
+        check_choice(self.edge, "edge", EDGES)
 
     @property
     def n_axes(self) -> int:
@@ -100,7 +102,14 @@ class Settings:
             advance=tuple(self.advance.tolist()),
             filter=self.filter,
             passes=self.passes,
+            edge=self.edge,
         )
+
+    def replace(self, **changes: Any) -> Settings:
+        """A copy with some fields changed (validated)."""
+        fields = {"gamma": self.gamma, "t_l": self.t_l, "advance": self.advance, "filter": self.filter,
+                  "passes": self.passes, "edge": self.edge}
+        return Settings(**{**fields, **changes})
 
     def as_dict(self) -> dict[str, Any]:
         """Plain Python values (lists, str, int), e.g. for JSON logs."""
@@ -110,10 +119,12 @@ class Settings:
             "advance": self.advance.tolist(),
             "filter": self.filter,
             "passes": self.passes,
+            "edge": self.edge,
         }
 
     def _key(self) -> tuple:
-        return (tuple(self.gamma.tolist()), tuple(self.t_l.tolist()), tuple(self.advance.tolist()), self.filter, self.passes)
+        return (tuple(self.gamma.tolist()), tuple(self.t_l.tolist()), tuple(self.advance.tolist()), self.filter,
+                self.passes, self.edge)
 
     def __eq__(self, other: object) -> bool:
         return isinstance(other, Settings) and self._key() == other._key()
@@ -181,12 +192,13 @@ class ConstantRule:
     advance: int | Sequence[int] = 0
     filter: FilterKind = "eq4"
     passes: int | None = None
+    edge: Edge = "odd"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "gamma", frozen_param(self.gamma, "gamma", low=0.0))
         object.__setattr__(self, "t_l", frozen_param(self.t_l, "t_l", low=0.0))
         object.__setattr__(self, "advance", frozen_param(self.advance, "advance", low=0.0, integer=True))
-        Settings(self.gamma, self.t_l, self.advance, self.filter, self.passes)  # validate filter/passes
+        Settings(self.gamma, self.t_l, self.advance, self.filter, self.passes, self.edge)  # validate the rest
 
     def next_settings(self, history: Sequence[IterationRecord]) -> Settings:
         n_axes = _n_axes(_latest(history).u_fb)
@@ -196,6 +208,7 @@ class ConstantRule:
             per_axis(self.advance, n_axes, "advance"),
             self.filter,
             self.passes,
+            self.edge,
         )
 
 
@@ -214,6 +227,7 @@ class PaperRule:
     N: int = 60
     advance: int = 40
     passes: int = 2
+    edge: Edge = "odd"
 
     def __post_init__(self) -> None:
         check_real(self.gamma_first, "gamma_first", low=0.0)
@@ -221,13 +235,15 @@ class PaperRule:
         check_int(self.N, "N", low=40, high=80)
         check_int(self.advance, "advance", low=0)
         check_int(self.passes, "passes", low=1)
+        check_choice(self.edge, "edge", ("odd", "fitted"))
 
     def next_settings(self, history: Sequence[IterationRecord]) -> Settings:
         last = _latest(history)
         gamma = self.gamma_first if len(history) == 1 else self.gamma_later
-        t_l = (self.N - 1) * last.dt / 2.0
+        t_l = boxcar_t_l(self.N, last.dt)
         n_axes = _n_axes(last.u_fb)
-        return Settings(np.full(n_axes, gamma), np.full(n_axes, t_l), np.full(n_axes, self.advance), "filtfilt", self.passes)
+        return Settings(np.full(n_axes, gamma), np.full(n_axes, t_l), np.full(n_axes, self.advance), "filtfilt",
+                        self.passes, self.edge)
 
 
 @dataclass(frozen=True)
@@ -271,6 +287,7 @@ class AdaptiveRule:
     advance: int | Sequence[int] = 0
     filter: FilterKind = "eq4"
     passes: int | None = None
+    edge: Edge = "odd"
 
     def __post_init__(self) -> None:
         check_real(self.gamma_min, "gamma_min", low=0.0, low_open=True)
@@ -287,7 +304,7 @@ class AdaptiveRule:
         check_real(self.t_l_min, "t_l_min", low=0.0)
         check_real(self.t_l_max, "t_l_max", low=self.t_l_min)
         object.__setattr__(self, "advance", frozen_param(self.advance, "advance", low=0.0, integer=True))
-        Settings(1.0, 0.0, self.advance, self.filter, self.passes)
+        Settings(1.0, 0.0, self.advance, self.filter, self.passes, self.edge)
 
     def state(self, history: Sequence[IterationRecord]) -> tuple[np.ndarray, np.ndarray]:
         """(γ, T_L scale) per axis after replaying the σ history (see the class docstring)."""
@@ -312,7 +329,7 @@ class AdaptiveRule:
         t_l = scale * _design_t_l(last.u_fb, last.dt, self.margin, passes, fallback=self.t_l_max)
         hi = min(self.t_l_max, _t_l_limit(np.shape(last.u_fb)[0], last.dt))
         t_l = np.clip(t_l, min(self.t_l_min, hi), hi)
-        return Settings(gamma, t_l, per_axis(self.advance, gamma.size, "advance"), self.filter, self.passes)
+        return Settings(gamma, t_l, per_axis(self.advance, gamma.size, "advance"), self.filter, self.passes, self.edge)
 
 
 @dataclass(frozen=True)
@@ -339,6 +356,7 @@ class DesignRule:
     filter: FilterKind = "eq4"
     passes: int | None = None
     t_l_fallback: float = 1.0
+    edge: Edge = "odd"
 
     def __post_init__(self) -> None:
         check_real(self.margin, "margin", low=1.0)
@@ -346,7 +364,7 @@ class DesignRule:
         check_real(self.gamma_initial, "gamma_initial", low=0.0, high=self.gamma_max, low_open=True)
         check_real(self.t_l_fallback, "t_l_fallback", low=0.0)
         object.__setattr__(self, "advance", frozen_param(self.advance, "advance", low=0.0, integer=True))
-        Settings(1.0, 0.0, self.advance, self.filter, self.passes)
+        Settings(1.0, 0.0, self.advance, self.filter, self.passes, self.edge)
 
     def _passes(self) -> int:
         return default_passes(self.filter) if self.passes is None else self.passes
@@ -391,7 +409,7 @@ class DesignRule:
         _latest(history)
         t_l = self.design_t_l(history)
         gamma = self.design_gamma(history, t_l)
-        return Settings(gamma, t_l, per_axis(self.advance, t_l.size, "advance"), self.filter, self.passes)
+        return Settings(gamma, t_l, per_axis(self.advance, t_l.size, "advance"), self.filter, self.passes, self.edge)
 
 
 def _latest_pair(history: Sequence[IterationRecord]) -> tuple[IterationRecord, IterationRecord] | None:

@@ -12,7 +12,7 @@ paper's Z-path and the generated train and test splits) feed the two Gymnasium e
 
 from .params import OuterLoopParams, SensorParams, SimConfig, VehicleParams, WheelControlParams
 from .simulator import PassResult, PassStepper, simulate_batch, simulate_pass
-from .trial import Trial
+from .trial import Trial, feedforward_bounds
 from .zcommands import ZPATH_SCRIPT, ZCommandError, Trajectory, format_script, parse, trajectory, zpath
 from .scenarios import SPLITS, Scenario, make_scenario, test_scenarios
 from .envs import ENV_IDS  # registers the Gymnasium ids (entry points: the env modules load on make)
@@ -33,6 +33,6 @@ def __getattr__(name: str):
 __all__ = [
     "ZPATH_SCRIPT", "ZCommandError", "Trajectory", "format_script", "parse", "trajectory", "zpath",
     "OuterLoopParams", "SensorParams", "SimConfig", "VehicleParams", "WheelControlParams",
-    "PassResult", "PassStepper", "simulate_batch", "simulate_pass", "Trial",
+    "PassResult", "PassStepper", "simulate_batch", "simulate_pass", "Trial", "feedforward_bounds",
     "SPLITS", "Scenario", "make_scenario", "test_scenarios", "ENV_IDS", "ZPathEnv", "ZPathILCEnv",
 ]

@@ -15,7 +15,10 @@ Timeline of control period k (t_k = k * dt):
   5. rotate to the body frame with the measured orientation, then the wheel movement routine gives
      every wheel's steering angle and rim speed set-point;
   6. `substeps` physics sub-steps (semi-implicit Euler) with the wheel PID loops at that rate.
-Row k of every output holds the signals of period k (the true pose at t_k, before step 6).
+Row k of every output holds the signals of period k (the true pose at t_k, before step 6), and
+`out_saturation[k]` says which actuator limits period k met (bit flags `SAT_*`: the wheel movement
+routine desaturated the command, a drive motor's force saturated, a tyre force reached its friction
+circle, in any wheel and any sub-step): the samples where more feedforward cannot buy more motion.
 
 Parameters travel as one flat float64 vector (indices `P_*`), built by `pack_params`.
 
@@ -76,6 +79,11 @@ W_SIN_REF = 9
 W_COS = 10  # cos and sin of W_ANGLE, rotated with it every sub-step
 W_SIN = 11
 N_WHEEL_STATE = 12
+
+# Bit flags of the per-period saturation output.
+SAT_WHEEL_SPEED = 1  # the wheel movement routine scaled the twist down to the wheel speed limit
+SAT_DRIVE_FORCE = 2  # a drive motor's force saturated
+SAT_FRICTION = 4  # a tyre force reached its friction circle
 
 # Entries of the chassis state: inertial pose and inertial velocity.
 B_X, B_Y, B_THETA, B_VX, B_VY, B_OMEGA = range(6)
@@ -172,7 +180,11 @@ def wheel_movement(vbx, vby, omega, wheel_pos, speed_max, zero_speed, angle_ref,
 
 @njit(cache=True)
 def _physics_substep(h, p, wheel_pos, body, wheel):
-    """Wheel PID loops, slip forces and rigid-body motion over one sub-step of length h."""
+    """Wheel PID loops, slip forces and rigid-body motion over one sub-step of length h.
+
+    Returns the saturation flags (`SAT_DRIVE_FORCE`, `SAT_FRICTION`) the sub-step met.
+    """
+    flags = 0
     c = math.cos(body[B_THETA])
     s = math.sin(body[B_THETA])
     # Chassis velocity in the body frame (the "pseudo-Euler" rotation).
@@ -216,6 +228,7 @@ def _physics_substep(h, p, wheel_pos, body, wheel):
             wheel[i, W_DRIVE_INTEGRAL] += drive_err * h
         else:
             drive_force = math.copysign(p[P_DRIVE_FORCE_MAX], drive_force)
+            flags |= SAT_DRIVE_FORCE
 
         # Slip between the wheel's rim velocity and its contact point's velocity, friction-limited.
         slip_x = speed * ca - (vbx - omega * b)
@@ -227,6 +240,7 @@ def _physics_substep(h, p, wheel_pos, body, wheel):
             shrink = force_cap / math.sqrt(g2)
             gx *= shrink
             gy *= shrink
+            flags |= SAT_FRICTION
         fx_body += gx
         fy_body += gy
         torque += a * gy - b * gx
@@ -258,15 +272,17 @@ def _physics_substep(h, p, wheel_pos, body, wheel):
     body[B_X] += h * body[B_VX]
     body[B_Y] += h * body[B_VY]
     body[B_THETA] += h * body[B_OMEGA]
+    return flags
 
 
 @njit(cache=True)
 def advance(k0, k1, ref_pose, ref_vel, u_ff, noise, p, wheel_pos, body, wheel, pi_integral,
-            out_true, out_meas, out_error, out_u_fb, out_command, out_angle, out_speed):
+            out_true, out_meas, out_error, out_u_fb, out_command, out_angle, out_speed, out_saturation):
     """Run control periods k0 .. k1-1 of a pass, updating the state arrays in place.
 
     ref_pose, ref_vel, u_ff, noise: (n, 3) inputs; body (6,), wheel (n_wheels, N_WHEEL_STATE), pi_integral (3,):
-    the state, carried between calls; out_*: (n, 3) or (n, n_wheels) outputs, row k written at period k.
+    the state, carried between calls; out_*: (n, 3) or (n, n_wheels) outputs, row k written at period k;
+    out_saturation (n,) uint8: the `SAT_*` flags of period k.
     """
     dt = p[P_DT]
     substeps = int(p[P_SUBSTEPS])
@@ -301,6 +317,7 @@ def advance(k0, k1, ref_pose, ref_vel, u_ff, noise, p, wheel_pos, body, wheel, p
         scale = wheel_movement(c * command[0] + s * command[1], -s * command[0] + c * command[1], command[2],
                                wheel_pos, p[P_WHEEL_SPEED_MAX], p[P_ZERO_SPEED], angle_ref, speed_ref,
                                cos_ref, sin_ref)
+        flags = SAT_WHEEL_SPEED if scale < 1.0 else 0
         if scale < 1.0 and p[P_ANTI_WINDUP] > 0.0:
             for j in range(3):  # the wheels cannot follow: do not keep this period's integration
                 pi_integral[j] -= error[j] * dt
@@ -316,15 +333,16 @@ def advance(k0, k1, ref_pose, ref_vel, u_ff, noise, p, wheel_pos, body, wheel, p
             wheel[i, W_SIN] *= norm
             out_speed[k, i] = wheel[i, W_SPEED]
         for _ in range(substeps):
-            _physics_substep(h, p, wheel_pos, body, wheel)
+            flags |= _physics_substep(h, p, wheel_pos, body, wheel)
+        out_saturation[k] = flags
 
 
 @njit(cache=True, parallel=True)
 def advance_batch(ref_pose, ref_vel, u_ff, noise, p, wheel_pos, body, wheel, pi_integral,
-                  out_true, out_meas, out_error, out_u_fb, out_command, out_angle, out_speed):
+                  out_true, out_meas, out_error, out_u_fb, out_command, out_angle, out_speed, out_saturation):
     """Whole passes for a batch (leading axis b on every array but the reference), in parallel."""
     n = ref_pose.shape[0]
     for b in prange(u_ff.shape[0]):
         advance(0, n, ref_pose, ref_vel, u_ff[b], noise[b], p[b], wheel_pos[b], body[b], wheel[b],
                 pi_integral[b], out_true[b], out_meas[b], out_error[b], out_u_fb[b], out_command[b],
-                out_angle[b], out_speed[b])
+                out_angle[b], out_speed[b], out_saturation[b])

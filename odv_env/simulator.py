@@ -34,7 +34,8 @@ class PassResult:
     error = reference - measured pose (orientation wrapped); true_error = reference - true pose;
     u_fb = the PI output (the signal the ILC learns from); command = u_fb + u_ff (+ reference
     velocity with the computed-torque feedforward), inertial (m/s, m/s, rad/s);
-    wheel_angle (rad) and wheel_speed (m/s at the rim): (n, n_wheels).
+    wheel_angle (rad) and wheel_speed (m/s at the rim): (n, n_wheels); saturation (n,) uint8: the
+    actuator limits each period met (`odv_env.kernel.SAT_*` bit flags, 0 where none did).
     """
 
     t: np.ndarray
@@ -47,6 +48,12 @@ class PassResult:
     command: np.ndarray
     wheel_angle: np.ndarray
     wheel_speed: np.ndarray
+    saturation: np.ndarray
+
+    @property
+    def saturated(self) -> np.ndarray:
+        """(n,) bool: period k met an actuator limit (wheel speed, drive force or friction circle)."""
+        return self.saturation != 0
 
     @property
     def true_error(self) -> np.ndarray:
@@ -124,6 +131,7 @@ class PassStepper:
         self._out = {name: np.zeros((n, 3)) for name in ("true_pose", "pose", "error", "u_fb", "command")}
         self._out["wheel_angle"] = np.zeros((n, nw))
         self._out["wheel_speed"] = np.zeros((n, nw))
+        self._out["saturation"] = np.zeros(n, dtype=np.uint8)
         self.k = 0
 
     @property
@@ -153,7 +161,7 @@ class PassStepper:
         o = self._out
         return (self.reference, self.reference_velocity, self.u_ff, self.noise, self.params, self.wheel_pos,
                 self.body, self.wheel, self.pi_integral, o["true_pose"], o["pose"], o["error"], o["u_fb"],
-                o["command"], o["wheel_angle"], o["wheel_speed"])
+                o["command"], o["wheel_angle"], o["wheel_speed"], o["saturation"])
 
     def step(self, u_ff_k: Sequence[float] | np.ndarray) -> dict[str, np.ndarray]:
         """Run one control period with feedforward u_ff_k; return that period's signals."""
@@ -173,7 +181,8 @@ class PassStepper:
         return PassResult(t=np.asarray(self.trajectory.t)[:k], reference=self.reference[:k],
                           pose=o["pose"][:k], true_pose=o["true_pose"][:k], error=o["error"][:k],
                           u_fb=o["u_fb"][:k], u_ff=self.u_ff[:k], command=o["command"][:k],
-                          wheel_angle=o["wheel_angle"][:k], wheel_speed=o["wheel_speed"][:k])
+                          wheel_angle=o["wheel_angle"][:k], wheel_speed=o["wheel_speed"][:k],
+                          saturation=o["saturation"][:k])
 
 
 def simulate_pass(trajectory: TrajectoryLike, u_ff: np.ndarray | None = None, config: SimConfig | None = None,
@@ -227,10 +236,12 @@ def simulate_batch(trajectory: TrajectoryLike, u_ff: np.ndarray | None = None,
                                 for x in _initial_state(reference[0], wheel_pos.shape[1]))
     outs = {name: np.zeros((b, n, 3)) for name in ("true_pose", "pose", "error", "u_fb", "command")}
     outs.update({name: np.zeros((b, n, wheel_pos.shape[1])) for name in ("wheel_angle", "wheel_speed")})
+    outs["saturation"] = np.zeros((b, n), dtype=np.uint8)
     kernel.advance_batch(reference, reference_velocity, u, noise, params, wheel_pos, body, wheel, pi_integral,
                          outs["true_pose"], outs["pose"], outs["error"], outs["u_fb"], outs["command"],
-                         outs["wheel_angle"], outs["wheel_speed"])
+                         outs["wheel_angle"], outs["wheel_speed"], outs["saturation"])
     t = np.asarray(trajectory.t)
     return [PassResult(t=t, reference=reference, pose=outs["pose"][i], true_pose=outs["true_pose"][i],
                        error=outs["error"][i], u_fb=outs["u_fb"][i], u_ff=u[i], command=outs["command"][i],
-                       wheel_angle=outs["wheel_angle"][i], wheel_speed=outs["wheel_speed"][i]) for i in range(b)]
+                       wheel_angle=outs["wheel_angle"][i], wheel_speed=outs["wheel_speed"][i],
+                       saturation=outs["saturation"][i]) for i in range(b)]

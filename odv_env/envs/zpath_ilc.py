@@ -1,11 +1,24 @@
 """``ODV-ZPathILC-v0``: trial to trial; the agent tunes the LSI² learning update between passes.
 
 The environment is the paper's learning loop (Chen & Moore, Fig. 1 and Sec. 4) with the tuner left
-open: it keeps the ILC memory (the feedforward u_ff and the last pass's feedback u_fb); each step
-takes the settings of the next update -- the learning gain γ, the local-integration half-width T_L
-and, if configured, the phase advance -- applies ``ilc.LSI2`` (the filter lives only in ``ilc``) and
-runs one whole pass of the vehicle with the fast kernel (``odv_env.Trial``): one step = one LSI²
-update + one 3001-period pass on the Z-path.
+open: its memory is an ``ilc.History`` (``env.unwrapped.history``: every pass's u_ff, u_fb, error,
+saturation flags and settings); each step takes the settings of the next update -- the learning
+gain γ, the local-integration half-width T_L and, if configured, the phase advance -- and hands
+them to ``ilc.Learner.step`` (the one learning step; the filter lives only in ``ilc``), which
+updates the feedforward and runs one whole pass of the vehicle with the fast kernel
+(``odv_env.Trial``): one step = one LSI² update + one 3001-period pass on the Z-path.
+
+The update
+    ``update="constrained"`` (default): the constrained LSI² update. Nothing is learned from the
+    samples where the last pass's command was infeasible (the wheel movement routine had to
+    desaturate it: their u_fb is taken out of the filter's input); every new feedforward is
+    projected onto the box the vehicle can realise (``odv_env.feedforward_bounds``: ±wheel speed
+    limit in x and y, ± that over the farthest wheel's radius in θ); and the filter's ends pivot
+    about fitted end values (``edge="fitted"``, see ``ilc.filters``). So neither an infeasible
+    start or reversal nor the sensor noise at the path's end winds the memory up (the README's
+    long-run table has the measurements that chose this combination).
+    ``update="paper"``: the paper's unconstrained update with MATLAB's ``filtfilt`` ends
+    (``edge="odd"``), as the reproduction runs it.
 
 Action space
     ``Box(-1, 1, (d,), float32)``, laid out ``[γ, T_L, advance]``, each entry shared by the three
@@ -28,6 +41,8 @@ Action space
     N = round(2 T_L/dt) + 1), and advance 40. ``settings_to_action(gamma, t_l, advance)`` and
     ``action_to_settings(action)`` convert exactly (``env.unwrapped``). T_L = 0 is the plain update
     (3) that the paper says will not work in practice; γ up to 2 lets a tuner find divergence.
+    On a path too short for the filter, T_L is capped to the longest the path allows (the boxcar
+    no longer than the path; ``info["settings"]`` shows what was applied).
     A NaN or infinite action, or one outside the space, raises ``ValueError`` naming the action.
 
 Observation space
@@ -68,11 +83,14 @@ Starting state
 
 Episode end
     *Truncated* after ``iterations`` updates (K, default 10): learning could go on, K is only the
-    budget of the experiment. *Terminated* on divergence: a non-finite feedforward or pass, a
-    feedforward beyond ``max_u_ff`` (10 m/s or rad/s; the wheels top out at 2 m/s), or a position
-    error beyond ``max_position_error_m`` (5 m). The divergent step's reward is the worst the rest
-    of the episode could have given, ``-(K - i + 1) mean_axes log(σ_max / σ_0)``, so that diverging
-    never pays; its observation holds σ = σ_max.
+    budget of the experiment. *Terminated* on divergence (``ilc.Divergence``): a non-finite
+    feedforward or pass, σ of any axis beyond ``divergence_factor`` (default 5) times its
+    iteration-0 value, or a position error beyond ``max_position_error_m`` (5 m) anywhere in the
+    pass. The size of the feedforward is not a divergence criterion: the constrained update keeps
+    it feasible, and a large but steady feedforward is not a diverging one. The divergent step's
+    reward is the worst the rest of the episode could have given,
+    ``-(K - i + 1) mean_axes log(σ_max / σ_0)``, so that diverging never pays; its observation holds
+    σ = σ_max.
 
 info
     ``"iteration"``, ``"sigma"`` (Table 1's per-axis σ: x m, y m, theta_deg; capped at σ_max),
@@ -100,9 +118,10 @@ from ..params import SimConfig
 from ..render import RENDER_MODES, PassRenderer
 from ..scenarios import SPLITS, Scenario, episode_scenario
 from ..simulator import PassResult
-from ..trial import Trial
+from ..trial import Trial, feedforward_bounds
 
-__all__ = ["ZPathILCEnv", "GAMMA_RANGE", "T_L_RANGE_S", "ADVANCE_RANGE", "PAPER_ADVANCE", "ITERATIONS"]
+__all__ = ["ZPathILCEnv", "GAMMA_RANGE", "T_L_RANGE_S", "ADVANCE_RANGE", "PAPER_ADVANCE", "ITERATIONS",
+           "DIVERGENCE_FACTOR", "UPDATES"]
 
 # Defaults, in one place.
 ITERATIONS = 10
@@ -121,8 +140,10 @@ HIGH_FREQUENCY_HZ = 2.0
 """Above this, u_ff's energy counts as high-frequency (a 0.295 s boxcar's first zero is 1.7 Hz)."""
 MAX_POSITION_ERROR_M = 5.0
 """A pass whose x or y error exceeds this has diverged."""
-MAX_U_FF = 10.0
-"""A feedforward beyond this (m/s or rad/s) has diverged."""
+DIVERGENCE_FACTOR = 5.0
+"""A pass whose σ on any axis exceeds this multiple of iteration 0's has diverged."""
+UPDATES = ("constrained", "paper")
+"""``update=`` choices: the constrained LSI² update (default), or the paper's unconstrained one."""
 _SIGMA_FLOOR = 1e-9  # log σ's lower bound (m or rad): only a noiseless, perfect pass gets there
 _DFT_PAD = 4  # zero-padding of the u_fb DFT: as fine a peak as ilc's default 8 here, at half the cost
 _AXES = ("x", "y", "theta")
@@ -139,7 +160,8 @@ class ZPathILCEnv(gym.Env[np.ndarray, np.ndarray]):
                  filter: str = FILTER, passes: int | None = None,
                  gamma_range: tuple[float, float] = GAMMA_RANGE, t_l_range: tuple[float, float] = T_L_RANGE_S,
                  advance_range: tuple[int, int] = ADVANCE_RANGE, high_frequency_hz: float = HIGH_FREQUENCY_HZ,
-                 max_position_error_m: float = MAX_POSITION_ERROR_M, max_u_ff: float = MAX_U_FF) -> None:
+                 max_position_error_m: float = MAX_POSITION_ERROR_M, divergence_factor: float = DIVERGENCE_FACTOR,
+                 update: str = "constrained") -> None:
         if split not in SPLITS:
             raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
         if render_mode is not None and render_mode not in RENDER_MODES:
@@ -148,6 +170,10 @@ class ZPathILCEnv(gym.Env[np.ndarray, np.ndarray]):
             raise ValueError(f"iterations must be an int >= 1, got {iterations!r}")
         if filter not in ilc.laws.FILTERS:
             raise ValueError(f"filter must be one of {ilc.laws.FILTERS}, got {filter!r}")
+        if update not in UPDATES:
+            raise ValueError(f"update must be one of {UPDATES}, got {update!r}")
+        self.update = update
+        self.edge = "fitted" if update == "constrained" else "odd"
         self.split, self._scenario, self._script, self._config = split, scenario, script, config
         self.render_mode = render_mode
         self.iterations = int(iterations)
@@ -165,13 +191,14 @@ class ZPathILCEnv(gym.Env[np.ndarray, np.ndarray]):
         self._t_l_step = self.dt / 2.0 if filter == "filtfilt" else self.dt
         self._q_lo = math.ceil(self.t_l_range[0] / self._t_l_step - 1e-9)
         self._q_count = math.floor(self.t_l_range[1] / self._t_l_step + 1e-9) - self._q_lo
-        for name, value in (("high_frequency_hz", high_frequency_hz), ("max_position_error_m", max_position_error_m),
-                            ("max_u_ff", max_u_ff)):
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+        for name, value, low in (("high_frequency_hz", high_frequency_hz, 0.0),
+                                 ("max_position_error_m", max_position_error_m, 0.0),
+                                 ("divergence_factor", divergence_factor, 1.0)):
+            if not (math.isfinite(value) and value > low):
+                raise ValueError(f"{name} must be finite and > {low:g}, got {value!r}")
         self.high_frequency_hz = float(high_frequency_hz)
         self.max_position_error_m = float(max_position_error_m)
-        self.max_u_ff = float(max_u_ff)
+        self.divergence_factor = float(divergence_factor)
         self._log_sigma_max = np.log([self.max_position_error_m, self.max_position_error_m, math.pi])
         self._log_floor = math.log(_SIGMA_FLOOR)
 
@@ -191,8 +218,10 @@ class ZPathILCEnv(gym.Env[np.ndarray, np.ndarray]):
         self.noise_seed: int | None = None
         self.iteration = 0
         self.sigmas: list[np.ndarray] = []  # per pass, m, m, rad (capped at σ_max)
+        self.history: ilc.History | None = None
+        """The ILC memory: every pass of the episode (``ilc.IterationRecord``s, settings as applied)."""
+        self._learner: ilc.Learner | None = None
         self._trial: Trial | None = None
-        self._u_ff = self._u_fb = None
         self._features = np.zeros(6)  # dominant frequency (3), high-frequency share (3): last finite values
         self._settings_obs = np.zeros(9)
         self._first: PassResult | None = None
@@ -208,15 +237,16 @@ class ZPathILCEnv(gym.Env[np.ndarray, np.ndarray]):
         self.trajectory = self.scenario.trajectory(self.dt)
         self.noise_seed = int(self.np_random.integers(2**63 - 1))
         self._trial = Trial(self.trajectory, self.scenario.config, seed=self.noise_seed)
-        self._u_ff = np.zeros((self.trajectory.n, 3))
-        error, self._u_fb = self._trial(self._u_ff)  # iteration 0: feedback only
+        self._learner = self.learner(self.scenario.config)
+        self.history = self._learner.start(self._trial, np.zeros((self.trajectory.n, 3)), self.dt)  # feedback only
         self._first = self._trial.last
         self.iteration = 0
         self._settings_obs = np.zeros(9)
-        diverged, reason = self._diverged_pass(error, self._u_fb)
-        sigma = self._sigma(error, diverged)
+        record = self.history[-1]
+        diverged, reason = self.history.diverged, self.history.reason
+        sigma = self._sigma(record.error, diverged)
         self.sigmas = [sigma]
-        self._update_features(self._u_fb, self._u_ff)
+        self._update_features(record.u_fb, record.u_ff)
         self._done = False  # even a failed iteration 0 gets a step: its update then ends the episode cleanly
         obs = self._observation(sigma, sigma)
         if self.render_mode == "human":
@@ -226,13 +256,10 @@ class ZPathILCEnv(gym.Env[np.ndarray, np.ndarray]):
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
         if self._done:
             raise RuntimeError("the episode is over (or reset() was never called): call reset() first")
-        settings = self.action_to_settings(action)
-        u_ff = np.asarray(settings.law().update(self._u_ff, self._u_fb, dt=self.dt), dtype=float)
+        settings = self._fit_to_path(self.action_to_settings(action))
+        record = self._learner.step(self.history, self._trial, settings)
         i = self.iteration + 1
-        diverged, reason = self._diverged_feedforward(u_ff)
-        if not diverged:
-            error, u_fb = self._trial(u_ff)  # the pass copies u_ff: the memory stays ours
-            diverged, reason = self._diverged_pass(error, u_fb)
+        diverged, reason = self.history.diverged, self.history.reason
         self.iteration = i
         self._settings_obs = np.concatenate([settings.gamma, settings.t_l, settings.advance]).astype(float)
         previous = self.sigmas[-1]
@@ -240,9 +267,8 @@ class ZPathILCEnv(gym.Env[np.ndarray, np.ndarray]):
             sigma = np.exp(self._log_sigma_max)
             reward = -(self.iterations - i + 1) * float(np.mean(self._log_sigma_max - np.log(self.sigmas[0])))
         else:
-            self._u_ff, self._u_fb = u_ff, u_fb
-            self._update_features(u_fb, u_ff)
-            sigma = self._sigma(error, False)
+            self._update_features(record.u_fb, record.u_ff)
+            sigma = self._sigma(record.error, False)
             reward = -float(np.mean(np.log(sigma) - np.log(self.sigmas[0])))
         self.sigmas.append(sigma)
         terminated = diverged
@@ -289,7 +315,7 @@ class ZPathILCEnv(gym.Env[np.ndarray, np.ndarray]):
             advance = (lo + np.rint(u["advance"] * (hi - lo))).astype(int)
         else:
             advance = np.full(3, self.advance)
-        return ilc.Settings(gamma, t_l, advance, self.filter, self.passes)
+        return ilc.Settings(gamma, t_l, advance, self.filter, self.passes, self.edge)
 
     def settings_to_action(self, gamma: float | Sequence[float], t_l: float | Sequence[float],
                            advance: int | Sequence[int] | None = None) -> np.ndarray:
@@ -346,20 +372,21 @@ class ZPathILCEnv(gym.Env[np.ndarray, np.ndarray]):
 
     # ------------------------------------------------------------------ measurements
 
-    def _diverged_feedforward(self, u_ff: np.ndarray) -> tuple[bool, str]:
-        largest = np.max(np.abs(u_ff))  # NaN if any entry is NaN
-        if not np.isfinite(largest):
-            return True, "non-finite feedforward"
-        if largest > self.max_u_ff:
-            return True, f"feedforward beyond {self.max_u_ff:g}"
-        return False, ""
+    def learner(self, config: SimConfig) -> ilc.Learner:
+        """The learning step this environment takes on a vehicle ``config``: its update and divergence rule."""
+        divergence = ilc.Divergence(sigma_factor=self.divergence_factor,
+                                    max_abs_error=(self.max_position_error_m, self.max_position_error_m, math.inf))
+        if self.update == "paper":
+            return ilc.Learner(divergence=divergence)
+        return ilc.Learner(constraint=feedforward_bounds(config), mask_saturated=True, divergence=divergence)
 
-    def _diverged_pass(self, error: np.ndarray, u_fb: np.ndarray) -> tuple[bool, str]:
-        if not (np.all(np.isfinite(error)) and np.all(np.isfinite(u_fb))):
-            return True, "non-finite error or feedback"
-        if np.max(np.abs(error[:, :2])) > self.max_position_error_m:
-            return True, f"position error beyond {self.max_position_error_m:g} m"
-        return False, ""
+    def _fit_to_path(self, settings: ilc.Settings) -> ilc.Settings:
+        """Cap T_L so that the filter fits in the path (boxcar N <= n, eq. (4)'s 2M+1 <= n)."""
+        n = self.trajectory.n
+        longest = ilc.boxcar_t_l(n, self.dt) if self.filter == "filtfilt" else ((n - 1) // 2) * self.dt
+        if np.all(settings.t_l <= longest):
+            return settings
+        return settings.replace(t_l=np.minimum(settings.t_l, longest))
 
     def _sigma(self, error: np.ndarray, diverged: bool) -> np.ndarray:
         """Per-axis σ (m, m, rad), in [floor, σ_max] (σ_max when diverged)."""

@@ -30,13 +30,17 @@ def test_geometric_curve_scores() -> None:
     m = learning_curve_metrics(curve)
     assert m.final == pytest.approx(0.2 / 32) and m.final_normalised == pytest.approx(1 / 32)
     assert m.iterations_to_half == 1 and m.monotone and not m.diverged and m.iterations == 5
-    trapezoid = (np.sum(rho ** np.arange(6)) - 0.5 * (1 + rho**5)) / 5
-    assert m.auc == pytest.approx(trapezoid)
+    # the mean of ρ^i over i = 1..K: ρ(1 - ρ^K) / ((1 - ρ) K)
+    assert m.auc == pytest.approx(rho * (1 - rho**5) / ((1 - rho) * 5))
+
+
+def test_auc_is_the_mean_ratio_over_the_learning_iterations() -> None:
+    assert auc([1.0, 0.5, 0.25]) == pytest.approx(0.375)  # one definition: the benchmark's too
 
 
 def test_flat_and_never_halving_curve() -> None:
     curve = np.column_stack([np.ones(5), [1.0, 0.8, 0.7, 0.65, 0.6]])
-    np.testing.assert_allclose(auc(curve), [1.0, np.trapezoid([1.0, 0.8, 0.7, 0.65, 0.6]) / 4])
+    np.testing.assert_allclose(auc(curve), [1.0, np.mean([0.8, 0.7, 0.65, 0.6])])
     assert np.all(np.isnan(iterations_to_half(curve)))
 
 

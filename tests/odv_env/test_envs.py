@@ -206,9 +206,11 @@ def test_rendering_rgb_array_and_human():
 # ------------------------------------------------------------------ ODV-ZPathILC-v0
 
 
-def test_ilc_env_with_the_paper_settings_reproduces_ilc_run_with_the_paper_rule():
+@pytest.mark.parametrize("update, edge", [("constrained", "fitted"), ("paper", "odd")])
+def test_ilc_env_with_the_paper_settings_reproduces_ilc_run_with_the_paper_rule(update, edge):
+    """One loop: the environment's episode is ilc.run with the environment's own learning step."""
     k = 5
-    env = gym.make(ILC, iterations=k)
+    env = gym.make(ILC, iterations=k, update=update)
     obs, info = env.reset(seed=11)
     infos = [info]
     for a in paper_actions(env, k):
@@ -216,17 +218,32 @@ def test_ilc_env_with_the_paper_settings_reproduces_ilc_run_with_the_paper_rule(
         infos.append(info)
     assert truncated and not terminated
     u = env.unwrapped
-    history = ilc.run(odv_env.Trial(u.trajectory, u.scenario.config, seed=infos[0]["noise_seed"]), ilc.PaperRule(),
-                      k, shape=(u.trajectory.n, 3))
+    rule = ilc.PaperRule(edge=edge)
+    history = ilc.run(odv_env.Trial(u.trajectory, u.scenario.config, seed=infos[0]["noise_seed"]), rule,
+                      k, shape=(u.trajectory.n, 3), learner=u.learner(u.scenario.config))
     assert not history.diverged
-    np.testing.assert_array_equal(np.array(u.sigmas), history.sigma)
+    np.testing.assert_allclose(np.array(u.sigmas), history.sigma, rtol=1e-12, atol=0)
+    np.testing.assert_array_equal(u.history.sigma, history.sigma)
     np.testing.assert_array_equal(u.pass_result().error, history[-1].error)
     assert [i["sigma"]["x"] for i in infos] == history.sigma[:, 0].tolist()
-    assert infos[1]["settings"] == ilc.PaperRule().next_settings(history[:1]).as_dict()
-    assert infos[2]["settings"] == ilc.PaperRule().next_settings(history[:2]).as_dict()
+    assert infos[1]["settings"] == rule.next_settings(history[:1]).as_dict()
+    assert infos[2]["settings"] == rule.next_settings(history[:2]).as_dict()
     # and it learns, as in Table 1
     assert history.sigma[-1, 0] < 0.5 * history.sigma[0, 0]
     np.testing.assert_allclose(reward, -np.mean(np.log(history.sigma[-1] / history.sigma[0])), rtol=1e-12)
+
+
+def test_paper_update_is_the_unconstrained_paper_loop():
+    """update="paper" is exactly ilc.run with the paper's rule and no constraint (the reproduction's loop)."""
+    env = gym.make(ILC, iterations=3, update="paper")
+    obs, info = env.reset(seed=3)
+    for a in paper_actions(env, 3):
+        env.step(a)
+    u = env.unwrapped
+    history = ilc.run(odv_env.Trial(u.trajectory, u.scenario.config, seed=info["noise_seed"]), ilc.PaperRule(), 3,
+                      shape=(u.trajectory.n, 3))
+    np.testing.assert_array_equal(u.history.sigma, history.sigma)
+    assert not u.learner(u.scenario.config).constrained
 
 
 def test_ilc_action_mapping_is_exact_for_the_paper_settings_and_round_trips():
