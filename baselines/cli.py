@@ -148,7 +148,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("reproduce", help="the paper's Table 1 and figures on the default vehicle")
     p.add_argument("--seed", type=int, default=0, help="sensor-noise seed (pass i uses (seed, i))")
     p.add_argument("--iterations", type=_positive_int, default=5, help="ILC iterations after the first run")
-    p.add_argument("--long-iterations", type=_positive_int, default=50, help="iterations of the long run")
+    p.add_argument("--long-iterations", type=_positive_int, default=500, help="iterations of the long run")
     p.add_argument("--out", default="results/reproduce", help="folder for the JSON, Markdown and figures")
     p.add_argument("--json", action="store_true", help="print the result as one JSON document")
     p.set_defaults(handler=cmd_reproduce)

@@ -2,8 +2,8 @@
 
 Episode e of an evaluation on split S plays scenario e (for `paper`: the one scenario) with
 `env.reset(seed=seed + e)`, so every tuner meets the same scenarios and the same sensor noise.
-Metrics of one episode (DESIGN.md, "Metrics"), on the per-axis σ relative to iteration 0, averaged
-over the three axes (so a scenario's scale drops out):
+Metrics of one episode, on the per-axis σ relative to iteration 0, averaged over the three axes (so
+a scenario's scale drops out), scored by `ilc.learning_curve_metrics` (the one definition):
   final_sigma        mean_axes σ_K / σ_0 after K iterations (1 = no better than feedback alone)
   auc                the mean of that ratio over iterations 1..K (the area under the learning curve)
   iterations_to_half the first iteration where it is <= 0.5 (NaN if never)
@@ -48,19 +48,15 @@ class Episode:
     total_reward: float = 0.0
 
     def ratio_curve(self, iterations: int) -> np.ndarray:
-        """mean_axes σ_i/σ_0 for i = 0..K (a diverged episode stays at its last value)."""
+        """mean_axes σ_i/σ_0 for i = 0..K, padded as `ilc.normalised_curve` pads a stopped run (a
+        diverged episode ends on σ_max, so it stays there)."""
         s = np.asarray(self.sigma, dtype=float)
-        ratio = np.mean(s / s[0], axis=1)
-        if len(ratio) < iterations + 1:
-            ratio = np.concatenate([ratio, np.full(iterations + 1 - len(ratio), ratio[-1])])
-        return ratio
+        return ilc.normalised_curve(np.mean(s / s[0], axis=1), iterations)
 
     def metrics(self, iterations: int) -> dict[str, float]:
-        ratio = self.ratio_curve(iterations)
-        half = np.nonzero(ratio[1:] <= 0.5)[0]
-        return {"final_sigma": float(ratio[-1]), "auc": float(np.mean(ratio[1:])),
-                "iterations_to_half": float(half[0] + 1) if half.size else math.nan,
-                "diverged": float(self.diverged)}
+        m = ilc.learning_curve_metrics(self.ratio_curve(iterations), iterations=iterations, diverged=self.diverged)
+        return {"final_sigma": float(m.final_normalised), "auc": float(m.auc),
+                "iterations_to_half": float(m.iterations_to_half), "diverged": float(self.diverged)}
 
 
 def _sigma_row(info: dict[str, Any]) -> list[float]:

@@ -79,9 +79,20 @@ def error_plot(path: Path, result: PassResult, title: str) -> Path:
 
 
 def learning_curves(path: Path, curves: Mapping[str, np.ndarray], title: str,
-                    paper: np.ndarray | None = None, log: bool = False) -> Path:
-    """σ per axis against iteration for each named run (curves: (iterations+1, 3), θ in degrees)."""
-    fig, axes = plt.subplots(1, 3, figsize=(11, 3.4))
+                    paper: np.ndarray | None = None, log: bool = False,
+                    extra: tuple[str, Mapping[str, np.ndarray]] | None = None) -> Path:
+    """σ per axis against iteration for each named run (curves: (iterations+1, 3), θ in degrees);
+    ``extra = (ylabel, {name: (iterations+1,) values})`` adds a fourth panel (e.g. max |u_ff|)."""
+    fig, axes = plt.subplots(1, 4 if extra else 3, figsize=(14.5 if extra else 11, 3.4))
+    if extra:
+        label, values = extra
+        for name, v in values.items():
+            axes[3].plot(np.arange(len(v)), v, label=name)
+        axes[3].set_xlabel("iteration")
+        axes[3].set_ylabel(label)
+        if log:
+            axes[3].set_yscale("log")
+        axes = axes[:3]
     for j, ax in enumerate(axes):
         for label, sigma in curves.items():
             ax.plot(np.arange(len(sigma)), sigma[:, j], marker="o" if len(sigma) < 12 else None, ms=3, label=label)

@@ -15,7 +15,7 @@ import numpy as np
 
 import ilc
 import odv_env
-from odv_env import OuterLoopParams, SimConfig, Trial
+from odv_env import OuterLoopParams, SimConfig, Trial, feedforward_bounds
 
 from . import plots
 from .io import write_json, write_text
@@ -45,24 +45,35 @@ def _axes(values: np.ndarray) -> dict[str, float]:
     return {k: float(v) for k, v in zip(AXIS_KEYS, values)}
 
 
-def long_run_laws() -> dict[str, ilc.Schedule]:
-    """The plain update (eq. 3, T_L = 0, no advance), LSI² as in the paper, LSI² without the advance."""
+def long_run_laws(config: SimConfig | None = None) -> dict[str, tuple[ilc.Schedule, ilc.Learner]]:
+    """The long run's rows: (schedule, learning step) by label, all on the paper's γ 0.5 then 0.25.
+
+    The plain update (eq. 3, T_L = 0) without and with the 40-sample advance, LSI² with the paper's
+    settings unconstrained (the paper's update) and constrained (``ODV-ZPathILC-v0``'s default: the
+    vehicle's feedforward bounds, no learning from desaturated samples, fitted filter ends), and
+    LSI² without the advance. Unconstrained rows stop only on non-finite signals.
+    """
+    config = config or SimConfig()
+    paper = ilc.Learner()
+    constrained = ilc.Learner(constraint=feedforward_bounds(config), mask_saturated=True)
     return {
-        "plain update (eq. 3), γ 0.5 then 0.25": PlainUpdateRule(),
-        "LSI², paper settings": ilc.PaperRule(),
-        "LSI², no phase advance": ilc.PaperRule(advance=0),
+        "plain update (eq. 3), no advance": (PlainUpdateRule(), paper),
+        "plain update (eq. 3), advance 40": (PlainUpdateRule(advance=40), paper),
+        "LSI², paper settings (unconstrained)": (ilc.PaperRule(), paper),
+        "LSI², paper settings, constrained": (ilc.PaperRule(edge="fitted"), constrained),
+        "LSI², no phase advance (unconstrained)": (ilc.PaperRule(advance=0), paper),
     }
 
 
 def run_ilc(trajectory: odv_env.Trajectory, schedule: ilc.Schedule, iterations: int, seed: int,
-            config: SimConfig | None = None) -> tuple[ilc.History, Trial]:
+            config: SimConfig | None = None, learner: ilc.Learner | None = None) -> tuple[ilc.History, Trial]:
     """Run `iterations` ILC updates on the vehicle, pass i seeded by (seed, i)."""
     trial = Trial(trajectory, config or SimConfig(), seed=seed)
-    history = ilc.run(trial, schedule, iterations, shape=(trajectory.n, 3), dt=trajectory.dt)
+    history = ilc.run(trial, schedule, iterations, shape=(trajectory.n, 3), dt=trajectory.dt, learner=learner)
     return history, trial
 
 
-def reproduce(seed: int = 0, iterations: int = 5, long_iterations: int = 50) -> dict[str, Any]:
+def reproduce(seed: int = 0, iterations: int = 5, long_iterations: int = 500) -> dict[str, Any]:
     """Compute the reproduction (no files written); returns the JSON document and the passes to plot."""
     trajectory = odv_env.zpath()
     pi_only = odv_env.simulate_pass(trajectory, config=SimConfig(), seed=[seed, 0])
@@ -86,15 +97,21 @@ def reproduce(seed: int = 0, iterations: int = 5, long_iterations: int = 50) -> 
 
     long_runs = {}
     long_sigma = {}
-    for label, schedule in long_run_laws().items():
-        h, _ = run_ilc(trajectory, schedule, long_iterations, seed)
+    long_u_ff = {}
+    for label, (schedule, learner) in long_run_laws().items():
+        h, _ = run_ilc(trajectory, schedule, long_iterations, seed, learner=learner)
         s = _in_degrees(h.sigma)
-        long_sigma[label] = s
+        u_max = np.array([float(np.max(np.abs(r.u_ff))) for r in h])
+        long_sigma[label], long_u_ff[label] = s, u_max
         best = int(np.argmin(s[:, 0]))
+        at = {i: _axes(s[i]) for i in (10, 50, 100) if i < len(s)}
         long_runs[label] = {
             "sigma_first": _axes(s[0]), "sigma_best": _axes(s[best]), "best_iteration_x": best,
-            "sigma_last": _axes(s[-1]), "diverged": bool(h.diverged),
-            "sigma_x_by_iteration": [float(v) for v in s[:, 0]],
+            "sigma_at": at, "sigma_last": _axes(s[-1]), "diverged": bool(h.diverged),
+            "max_abs_u_ff_at": {i: float(u_max[i]) for i in (10, 50, 100) if i < len(u_max)},
+            "max_abs_u_ff_last": float(u_max[-1]),
+            "sigma_by_iteration": {k: [float(v) for v in s[:, j]] for j, k in enumerate(AXIS_KEYS)},
+            "max_abs_u_ff_by_iteration": [float(v) for v in u_max],
         }
 
     def corner_times(result: odv_env.PassResult) -> list[float]:
@@ -115,7 +132,7 @@ def reproduce(seed: int = 0, iterations: int = 5, long_iterations: int = 50) -> 
         "settings": {"rule": "paper: γ 0.5 after the first run then 0.25; filtfilt twice, N = 60; advance 40"},
     }
     passes = {"pi_only": pi_only, "pi_ff": with_ff, "ilc_last": trial.last}
-    return {"document": document, "passes": passes, "long_sigma": long_sigma, "sigma": sigma}
+    return {"document": document, "passes": passes, "long_sigma": long_sigma, "long_u_ff": long_u_ff, "sigma": sigma}
 
 
 def markdown_table(document: dict[str, Any]) -> str:
@@ -134,11 +151,19 @@ def markdown_table(document: dict[str, Any]) -> str:
 
 
 def long_run_table(document: dict[str, Any]) -> str:
-    lines = ["| law | σ_x it. 0 | best σ_x (it.) | σ_x last | σ_y last | σ_θ last [deg] |",
-             "|---|---:|---:|---:|---:|---:|"]
+    """The long run: σ per axis at iterations 10, 50, 100 and the last, and max |u_ff| (m/s or rad/s)."""
+    k = document["long_run"]["iterations"]
+    marks = [i for i in (10, 50, 100) if i < k]
+    head = ["law", "best σ_x (it.)"] + [f"σ x / y / θ° at {i}" for i in marks] + [f"σ x / y / θ° at {k}"]
+    head += [f"max\\|u_ff\\| at {i}" for i in marks if i >= 100] + [f"max\\|u_ff\\| at {k}"]
+    lines = ["| " + " | ".join(head) + " |", "|---" + "|---:" * (len(head) - 1) + "|"]
     for label, r in document["long_run"]["laws"].items():
-        lines.append(f"| {label} | {r['sigma_first']['x']:.4f} | {r['sigma_best']['x']:.4f} ({r['best_iteration_x']}) | "
-                     f"{r['sigma_last']['x']:.4f} | {r['sigma_last']['y']:.4f} | {r['sigma_last']['theta_deg']:.4f} |")
+        def trio(a: dict[str, float]) -> str:
+            return f"{a['x']:.4f} / {a['y']:.4f} / {a['theta_deg']:.3f}"
+        cells = [label, f"{r['sigma_best']['x']:.4f} ({r['best_iteration_x']})"]
+        cells += [trio(r["sigma_at"][i]) for i in marks] + [trio(r["sigma_last"])]
+        cells += [f"{r['max_abs_u_ff_at'][i]:.2f}" for i in marks if i >= 100] + [f"{r['max_abs_u_ff_last']:.2f}"]
+        lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -166,7 +191,8 @@ def write_outputs(result: dict[str, Any], out: Path) -> dict[str, Any]:
         plots.learning_curves(out / "learning_curves.png", {"this model": result["sigma"]},
                               "LSI²-ILC with the paper's settings on the Z-path", paper=TABLE_1),
         plots.learning_curves(out / "long_run.png", result["long_sigma"],
-                              f"{document['long_run']['iterations']} iterations with sensor noise", log=True),
+                              f"{document['long_run']['iterations']} iterations with sensor noise", log=True,
+                              extra=("max |u_ff| [m/s, rad/s]", result["long_u_ff"])),
     ]
     document = dict(document, figures=[str(p) for p in figures])
     write_json(out / "reproduce.json", document)

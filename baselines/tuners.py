@@ -3,11 +3,13 @@
 Every tuner is driven the same way, through `ODV-ZPathILC-v0` episodes (see `baselines.evaluate`),
 so that all of them meet the same scenarios, the same sensor noise and the same divergence rules:
 
-* rule-based tuners wrap an `ilc` schedule (`ScheduleTuner`): before each step it rebuilds the
-  `ilc` history from the passes the environment has run and turns the schedule's settings into an
-  action with `settings_to_action`. They run on a *wide* variant of the environment (per-axis
-  settings, learned advance, T_L up to `RULE_T_L_MAX_S`) so that any rule's settings can be
-  expressed; the passes are the same as in the default variant, only the action is richer;
+* rule-based tuners wrap an `ilc` schedule (`ScheduleTuner`): before each step the schedule reads
+  the environment's own `ilc.History` (`env.unwrapped.history`: the passes with the settings as
+  applied) and its settings become an action with `settings_to_action`. They run on a *wide*
+  variant of the environment (per-axis settings, learned advance, T_L up to `RULE_T_L_MAX_S`) so
+  that any rule's settings can be expressed; the passes are the same as in the default variant,
+  only the action is richer. The environment owns the update itself (filter, passes, end
+  treatment, constraint): a tuner chooses γ, T_L and the advance;
 * learned tuners (`PolicyTuner`) are stable-baselines3 models, run on the environment variant they
   were trained on (its kwargs are in the run's config.json), with their VecNormalize statistics.
 
@@ -28,8 +30,8 @@ import numpy as np
 
 import ilc
 
-PAPER_ADVANCE = 40
-FILTER = "filtfilt"
+from odv_env.envs.zpath_ilc import FILTER, PAPER_ADVANCE
+
 PASSES = 2
 RULE_T_L_MAX_S = 5.0
 """Largest T_L a rule may choose (the design procedure's eq. (14) asks for seconds on the Z-path)."""
@@ -49,31 +51,23 @@ class Tuner(Protocol):
 
 @dataclass
 class ScheduleTuner:
-    """An `ilc` schedule as a tuner: history from the environment's passes, settings to an action."""
+    """An `ilc` schedule as a tuner: it reads the environment's `ilc.History`, its settings become an action."""
 
     name: str
     schedule: ilc.Schedule
     env_kwargs: dict[str, Any] = field(default_factory=lambda: dict(RULE_ENV_KWARGS))
-    records: list[ilc.IterationRecord] = field(default_factory=list)
-    applied: ilc.Settings | None = None
-    """The settings the environment applied last (T_L snapped to its grid), recorded with the pass."""
 
     def reset(self) -> None:
-        self.records, self.applied = [], None
+        pass  # the schedule is a function of the environment's history
 
     def act(self, observation: np.ndarray, env: Any) -> np.ndarray:
         base = env.unwrapped
-        result = base.pass_result()
-        self.records.append(ilc.IterationRecord.from_trial(len(self.records), self.applied, result.u_ff,
-                                                           result.u_fb, result.error, base.dt))
-        chosen = self.schedule.next_settings(self.records)
+        chosen = self.schedule.next_settings(base.history)
         passes = chosen.passes or ilc.laws.default_passes(chosen.filter)
         if chosen.filter != base.filter or passes != base.passes:
             raise ValueError(f"{self.name}: the schedule asks for filter {chosen.filter!r} x{passes}, "
                              f"the environment runs {base.filter!r} x{base.passes}")
-        action = base.settings_to_action(chosen.gamma, np.clip(chosen.t_l, *base.t_l_range), chosen.advance)
-        self.applied = base.action_to_settings(action)
-        return action
+        return base.settings_to_action(chosen.gamma, np.clip(chosen.t_l, *base.t_l_range), chosen.advance)
 
 
 @dataclass
@@ -155,11 +149,14 @@ def make_schedule_tuner(spec: str, best_constant: tuple[float, float] | None = N
 @dataclass(frozen=True)
 class PlainUpdateRule:
     """The plain update (eq. 3) on the paper's gains: γ 0.5 then 0.25, T_L = 0 (the LSI² filter is
-    then the identity) and no advance. The benchmark's `p-type` row and the reproduction's long run."""
+    then the identity), with `advance` samples of phase advance (default none). The benchmark's
+    `p-type` row and the reproduction's long run."""
+
+    advance: int = 0
 
     def next_settings(self, history: Any) -> ilc.Settings:
         gamma = 0.5 if len(history) == 1 else 0.25
-        return ilc.Settings(gamma, 0.0, 0, FILTER, PASSES)
+        return ilc.Settings(gamma, 0.0, self.advance, FILTER, PASSES)
 
 
 def _pair(spec: str) -> tuple[float, float]:

@@ -44,6 +44,9 @@ def check_real(
     Raises ``ValueError`` whose message names ``name`` and the allowed range, so a caller who
     passed ``gamma=nan`` learns both what was wrong and what would be accepted.
     """
+    fast = _check_plain(value, low, high, low_open, high_open, integer)
+    if fast is not None:
+        return fast
     rng = _range_text(low, high, low_open, high_open)
     kind = "integer" if integer else "real number"
     try:
@@ -66,6 +69,26 @@ def check_real(
     if np.any(too_low | too_high):
         raise ValueError(f"{name} must be in {rng}, got {value!r}")
     return arr
+
+
+def _check_plain(value: Any, low: float, high: float, low_open: bool, high_open: bool,
+                 integer: bool) -> np.ndarray | None:
+    """The hot path of :func:`check_real`: a plain float/int or a short tuple of them, all valid.
+
+    Returns None whenever anything is unusual (another type, a bad value), and the full check then
+    runs and reports it; so this only ever accepts what the full check accepts.
+    """
+    items = value if type(value) is tuple else (value,)
+    if not items or len(items) > 8:
+        return None
+    for v in items:
+        if type(v) not in (float, int):
+            return None
+        if not math.isfinite(v) or (integer and v != int(v)):
+            return None
+        if (v <= low if low_open else v < low) or (v >= high if high_open else v > high):
+            return None
+    return np.array(items if type(value) is tuple else value, dtype=float)
 
 
 def frozen_param(value: Any, name: str, **limits: Any) -> float | tuple[float, ...] | int | tuple[int, ...]:
@@ -99,13 +122,16 @@ def check_choice(value: Any, name: str, choices: tuple[str, ...]) -> str:
 
 
 def as_signal(u: ArrayLike, name: str = "u") -> np.ndarray:
-    """A real float array with at least one dimension (time is axis 0 unless a caller says otherwise)."""
+    """A real float array with at least one dimension (time is axis 0 unless a caller says otherwise).
+
+    Not a copy when ``u`` already is a float array: callers never modify it in place.
+    """
     arr = np.asarray(u)
     if np.iscomplexobj(arr):
         raise ValueError(f"{name} must be real-valued")
     if arr.dtype.kind not in "biuf":
         raise ValueError(f"{name} must be a numeric array, got dtype {arr.dtype}")
-    arr = arr.astype(float)
+    arr = arr.astype(float, copy=False)
     if arr.ndim == 0:
         raise ValueError(f"{name} must have a time axis (got a scalar)")
     return arr

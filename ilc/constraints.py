@@ -66,7 +66,9 @@ class Bounds:
         lo, hi = np.asarray(self.lower, dtype=float), np.asarray(self.upper, dtype=float)
         if lo.size > 1 and lo.size != u.shape[1]:
             raise ValueError(f"Bounds have {lo.size} axes but the feedforward has {u.shape[1]}")
-        return np.clip(u, lo, hi).reshape(shape)
+        out = np.maximum(u, lo)  # two in-place passes: cheaper than np.clip's broadcasting path
+        np.minimum(out, hi, out=out)
+        return out.reshape(shape)
 
 
 def project(u_ff: np.ndarray, constraint: Bounds | Projector | None) -> np.ndarray:

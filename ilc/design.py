@@ -109,6 +109,18 @@ def t_l_from_bandwidth(omega: ArrayLike, passes: int = 1) -> np.ndarray:
     return lsi2_bandwidth_root(passes) / om
 
 
+def _smooth_length(m: int) -> int:
+    """The smallest 2^a·3^b >= m: FFT lengths that are fast in pocketfft (5-smooth ones such as
+    12150, which ``scipy.fft.next_fast_len`` picks for 4 × 3001, measured 2x slower than 12288)."""
+    best = 1 << max(m - 1, 0).bit_length()
+    power3 = 1
+    while power3 < best:
+        candidate = power3 << max((m - 1) // power3, 0).bit_length()
+        best = min(best, candidate)
+        power3 *= 3
+    return best
+
+
 def dominant_frequency(
     u_fb: ArrayLike,
     dt: float = 0.01,
@@ -138,13 +150,17 @@ def dominant_frequency(
     n = x.shape[0]
     if n < 3:
         raise ValueError(f"u_fb needs at least 3 samples for a spectral peak, got {n}")
-    x = scipy.signal.detrend(x, axis=0, type=detrend)
-    nfft = scipy.fft.next_fast_len(pad_factor * n, real=True)
-    mag = np.abs(np.fft.rfft(x, n=nfft, axis=0))
-    mag[0] = 0.0  # DC is zero after detrending up to rounding; never let it win
+    rows = np.array(x.T, order="C")  # time along contiguous rows (a copy): the reductions below are 10x cheaper
+    if detrend == "constant":
+        rows -= rows.mean(axis=1, keepdims=True)
+    else:
+        rows = scipy.signal.detrend(rows, axis=1, type=detrend)
+    nfft = _smooth_length(pad_factor * n)
+    mag = np.abs(scipy.fft.rfft(rows, n=nfft, axis=1))
+    mag[:, 0] = 0.0  # DC is zero after detrending up to rounding; never let it win
     omega = 2.0 * np.pi * np.fft.rfftfreq(nfft, dt)
-    peak = omega[np.argmax(mag, axis=0)]
-    flat = mag.max(axis=0) <= 1e-12 * (1.0 + np.abs(x).max(axis=0)) * n
+    peak = omega[np.argmax(mag, axis=1)]
+    flat = mag.max(axis=1) <= 1e-12 * (1.0 + np.abs(rows).max(axis=1)) * n
     peak = np.where(flat, np.nan, peak)
     return peak.reshape(shape[1:]) if len(shape) > 1 else peak.reshape(())
 

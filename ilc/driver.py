@@ -43,7 +43,7 @@ LawFactory = Callable[[Settings], Law]
 
 
 def _frozen_copy(a: ArrayLike, name: str) -> np.ndarray:
-    out = np.array(as_signal(a, name), dtype=float, copy=True)  # the trial may reuse its buffers
+    out = as_signal(a, name).copy()  # the trial may reuse its buffers
     out.setflags(write=False)
     return out
 

@@ -130,52 +130,66 @@ def lsi2_kernel(M: int) -> np.ndarray:
 # filters
 # --------------------------------------------------------------------------------------------
 def _end_pivots(x: np.ndarray, edge: str, support: int) -> tuple[np.ndarray, np.ndarray]:
-    """The values the reflecting edges pivot about, at the first and the last sample (``x`` is (n, k)).
+    """The values the reflecting edges pivot about, at the first and the last sample.
 
-    ``"odd"``: the end samples themselves. ``"fitted"``: the end values of the least-squares lines
-    through the first and the last ``min(support, n)`` samples.
+    ``x`` is ``(k, n)``: one signal per row, time along the rows (contiguous, so that the sums and
+    reductions here run along contiguous memory -- along axis 0 of an (n, 3) pass numpy is ten
+    times slower). ``"odd"``: the end samples themselves. ``"fitted"``: the end values of the
+    least-squares lines through the first and the last ``min(support, n)`` samples. Returns (k, 1) each.
     """
     if edge == "odd":
-        return x[:1], x[-1:]
-    w = min(support, x.shape[0])
+        return x[:, :1], x[:, -1:]
+    w = min(support, x.shape[1])
     t = np.arange(w) - (w - 1) / 2.0
     tt = float(t @ t)
+    weights = np.stack([np.full(w, 1.0 / w), t / tt if tt > 0 else np.zeros(w)], axis=1)  # mean, slope
     ends = []
-    for seg, t_end in ((x[:w], t[0]), (x[-w:], t[-1])):
-        mean = seg.mean(axis=0)
-        slope = (t @ (seg - mean)) / tt if tt > 0 else np.zeros_like(mean)
-        ends.append((mean + slope * t_end)[None])
+    for seg, t_end in ((x[:, :w], t[0]), (x[:, -w:], t[-1])):
+        fit = seg @ weights  # (k, 2): mean and slope of the centred line
+        ends.append((fit[:, 0] + fit[:, 1] * t_end)[:, None])
     return ends[0], ends[1]
 
 
 def _reflect(x: np.ndarray, half: int, pivots: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
-    """``x`` (n, k) extended by ``half`` samples at each end, point-reflected about the pivots."""
-    left = 2.0 * pivots[0] - x[half:0:-1]
-    right = 2.0 * pivots[1] - x[-2 : -half - 2 : -1]
-    return np.concatenate([left, x, right], axis=0)
+    """Rows ``x`` (k, n) extended by ``half`` samples at each end, point-reflected about the pivots."""
+    left = 2.0 * pivots[0] - x[:, half:0:-1]
+    right = 2.0 * pivots[1] - x[:, -2 : -half - 2 : -1]
+    return np.concatenate([left, x, right], axis=1)
+
+
+def _rows(u: ArrayLike, axis: int) -> tuple[np.ndarray, tuple[int, ...]]:
+    """``u`` with ``axis`` moved last and flattened to contiguous rows (k, n); also the moved shape."""
+    x = np.moveaxis(as_signal(u), axis, -1)
+    return np.ascontiguousarray(x.reshape(-1, x.shape[-1])), x.shape
+
+
+def _unrows(rows: np.ndarray, shape: tuple[int, ...], axis: int) -> np.ndarray:
+    return np.moveaxis(rows.reshape(shape), -1, axis)
 
 
 def _boxcar_pass(x: np.ndarray, N: int, edge: str) -> np.ndarray:
-    """One forward-backward pass of the length-N boxcar along axis 0 of ``x`` (n, k), reflecting edges.
+    """One forward-backward pass of the length-N boxcar along the rows of ``x`` (k, n), reflecting edges.
 
     Equals ``scipy.signal.filtfilt(ones(N)/N, 1, x, padtype="odd")`` (for ``edge="odd"``) to rounding,
     in O(n): the signal is reflected by N-1 samples at each end (enough: the forward pass reaches N-1
     back, the backward pass N-1 ahead, so filtfilt's longer padding and its initial conditions never
-    reach the kept samples), and both moving averages are differences of cumulative sums. The mean is
-    taken out first so that the sums stay small (rounding ~1e-15 relative).
+    reach the kept samples), and both moving averages are differences of cumulative sums. The first
+    sample is taken out first so that the sums stay small (rounding ~1e-15 relative).
     """
     if N == 1:
         return x.copy()
     half = N - 1
     ext = _reflect(x, half, _end_pivots(x, edge, 4 * N - 3))
-    mean = x.mean(axis=0)
-    ext -= mean
-    zero = np.zeros((1,) + x.shape[1:])
-    c = np.concatenate([zero, np.cumsum(ext, axis=0)])
-    forward = c[N:] - c[:-N]  # N x the causal average, at ext samples N-1 .. end
-    c = np.concatenate([zero, np.cumsum(forward, axis=0)])
-    out = (c[N:] - c[:-N]) * (1.0 / (N * N))  # the anti-causal average of the forward pass
-    out += mean
+    level = x[:, :1].copy()  # a unit-DC-gain filter: taken out here, added back at the end
+    ext -= level
+    c = np.cumsum(ext, axis=1, out=ext)
+    forward = c[:, half:].copy()  # N x the causal average, at ext samples N-1 .. end
+    forward[:, 1:] -= c[:, :-N]
+    c = np.cumsum(forward, axis=1, out=forward)
+    out = c[:, half:].copy()  # N² x the anti-causal average of the forward pass
+    out[:, 1:] -= c[:, :-N]
+    out *= 1.0 / (N * N)
+    out += level
     return out
 
 
@@ -191,32 +205,32 @@ def _check_reflection(edge: str, reach: int, n: int, what: str) -> None:
 def _symmetric_fir(u: ArrayLike, kernel: np.ndarray, axis: int, edge: str, what: str) -> np.ndarray:
     """Apply a centred, symmetric, odd-length FIR ``kernel`` along ``axis`` with the given edge policy."""
     check_choice(edge, "edge", EDGES)
-    x = np.moveaxis(as_signal(u), axis, 0)
-    n = x.shape[0]
+    x, shape = _rows(u, axis)
+    n = x.shape[1]
     half = (kernel.size - 1) // 2
     if half == 0:
-        return np.moveaxis(x.copy(), 0, axis)
+        return _unrows(x.copy(), shape, axis)
     _check_reflection(edge, half, n, what)
     if edge != "renormalise":
         padded = _reflect(x, half, _end_pivots(x, edge, 2 * kernel.size - 1))
-        out = scipy.ndimage.convolve1d(padded, kernel, axis=0, mode="constant", cval=0.0)[half : half + n]
+        out = scipy.ndimage.convolve1d(padded, kernel, axis=1, mode="constant", cval=0.0)[:, half : half + n]
     else:
         # zero outside the signal, then divide by the kernel mass that fell inside: the truncated,
         # re-normalised average (unit DC gain at every sample)
-        num = scipy.ndimage.convolve1d(x, kernel, axis=0, mode="constant", cval=0.0)
+        num = scipy.ndimage.convolve1d(x, kernel, axis=1, mode="constant", cval=0.0)
         mass = scipy.ndimage.convolve1d(np.ones(n), kernel, mode="constant", cval=0.0)
-        out = num / mass.reshape((n,) + (1,) * (x.ndim - 1))
-    return np.moveaxis(out, 0, axis)
+        out = num / mass
+    return _unrows(out, shape, axis)
 
 
 def _boxcar_passes(u: ArrayLike, N: int, passes: int, axis: int, edge: str) -> np.ndarray:
     """``passes`` forward-backward boxcar passes of length N along ``axis`` (reflecting edges, O(n))."""
-    x = np.moveaxis(as_signal(u), axis, 0)
-    shape = x.shape
-    cols = x.reshape(shape[0], -1)
+    rows, shape = _rows(u, axis)
+    if passes == 0:
+        rows = rows.copy()
     for _ in range(passes):
-        cols = _boxcar_pass(cols, N, edge)
-    return np.moveaxis(cols.reshape(shape), 0, axis)
+        rows = _boxcar_pass(rows, N, edge)
+    return _unrows(rows, shape, axis)
 
 
 def lsi2(u: ArrayLike, M: int, axis: int = 0, edge: Edge = "odd") -> np.ndarray:
@@ -278,11 +292,18 @@ def advance(u: ArrayLike, steps: int, axis: int = 0) -> np.ndarray:
     signal has nothing later, and holding keeps a nonzero end level instead of inventing a step to 0.
     A negative ``steps`` delays instead, holding the first sample.
     """
-    steps = check_int(steps, "steps", low=-np.inf)
-    x = as_signal(u)
-    n = x.shape[axis]
-    idx = np.clip(np.arange(n) + steps, 0, n - 1)
-    return np.take(x, idx, axis=axis)
+    steps = steps if type(steps) is int else check_int(steps, "steps", low=-np.inf)  # hot path: skip for ints
+    x = np.moveaxis(as_signal(u), axis, 0)
+    n = x.shape[0]
+    out = np.empty_like(x)
+    k = min(abs(steps), n)
+    if steps >= 0:
+        out[: n - k] = x[k:]
+        out[n - k :] = x[-1]
+    else:
+        out[k:] = x[: n - k]
+        out[:k] = x[0]
+    return np.moveaxis(out, 0, axis)
 
 
 # --------------------------------------------------------------------------------------------

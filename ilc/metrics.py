@@ -33,23 +33,38 @@ __all__ = [
 ]
 
 
+def _mean(e: np.ndarray) -> np.ndarray:
+    """Mean over axis 0 as a matrix product: same value to rounding, several times cheaper than
+    numpy's strided reduction on an (n, 3) pass (the metrics run after every trial)."""
+    return (np.ones(e.shape[0]) @ e) / e.shape[0]
+
+
 def sigma(error: ArrayLike) -> np.ndarray:
     """Standard deviation of the error over the pass (axis 0), per axis.
 
     Population form (ddof = 0); on a 3001-sample pass the difference to ddof = 1 is 0.02 %.
     """
-    return np.std(as_signal(error, "error"), axis=0)
+    e = as_signal(error, "error")
+    if e.ndim > 2 or e.shape[0] == 0:
+        return np.std(e, axis=0)
+    d = e - _mean(e)
+    return np.sqrt(_mean(d * d))
 
 
 def rms(error: ArrayLike) -> np.ndarray:
     """Root mean square of the error over the pass, per axis (includes any mean offset, unlike σ)."""
     e = as_signal(error, "error")
-    return np.sqrt(np.mean(e**2, axis=0))
+    if e.ndim > 2 or e.shape[0] == 0:
+        return np.sqrt(np.mean(e**2, axis=0))
+    return np.sqrt(_mean(e * e))
 
 
 def max_abs(error: ArrayLike) -> np.ndarray:
     """Largest |error| over the pass, per axis."""
-    return np.max(np.abs(as_signal(error, "error")), axis=0)
+    e = np.abs(as_signal(error, "error"))
+    if e.ndim == 2:
+        return np.array(e.T, order="C").max(axis=1)  # along contiguous rows: 10x cheaper than axis 0
+    return np.max(e, axis=0)
 
 
 @dataclass(frozen=True, eq=False)

@@ -401,11 +401,12 @@ class ZPathILCEnv(gym.Env[np.ndarray, np.ndarray]):
         self._features[:3] = np.where(np.isfinite(omega), omega, 0.0)
         n = u_ff.shape[0]
         nfft = scipy.fft.next_fast_len(n, real=True)  # zero-padding: the share barely moves, the FFT is 10x faster
-        power = np.abs(scipy.fft.rfft(u_ff, n=nfft, axis=0)) ** 2
+        spectrum = scipy.fft.rfft(np.ascontiguousarray(u_ff.T), n=nfft, axis=1)  # rows: cheap reductions
+        power = spectrum.real**2 + spectrum.imag**2
         high = scipy.fft.rfftfreq(nfft, self.dt) > self.high_frequency_hz
-        total = power.sum(axis=0)
+        total = power.sum(axis=1)
         with np.errstate(invalid="ignore", divide="ignore"):
-            self._features[3:] = np.where(total > 0, power[high].sum(axis=0) / total, 0.0)
+            self._features[3:] = np.where(total > 0, power[:, high].sum(axis=1) / total, 0.0)
 
     def _observation(self, sigma: np.ndarray, previous: np.ndarray) -> np.ndarray:
         log_s = np.log(sigma)

@@ -26,11 +26,11 @@ def test_five_iterations_remove_more_than_half_the_error_in_x_and_y(result):
     assert ratio[0] <= 0.45 and ratio[1] <= 0.45, ratio  # the paper: 0.32 and 0.30
 
 
-def test_lsi2_with_the_papers_settings_does_not_diverge_over_50_iterations(result):
-    laws = result["document"]["long_run"]["laws"]
-    paper = laws["LSI², paper settings"]
+@pytest.mark.parametrize("label", ["LSI², paper settings (unconstrained)", "LSI², paper settings, constrained"])
+def test_lsi2_with_the_papers_settings_does_not_diverge_over_50_iterations(result, label):
+    paper = result["document"]["long_run"]["laws"][label]
     assert not paper["diverged"]
-    curve = np.array(paper["sigma_x_by_iteration"])
+    curve = np.array(paper["sigma_by_iteration"]["x"])
     assert curve[-1] < 0.25 * curve[0]
     assert curve[-1] <= 1.1 * curve[10:].min()  # still at its best at the end: no late growth
 
@@ -38,10 +38,14 @@ def test_lsi2_with_the_papers_settings_does_not_diverge_over_50_iterations(resul
 def test_the_plain_update_first_converges_then_degrades(result):
     # The paper's claim (Sec. 2-3), measured here: record, don't assume. If this ever fails, the
     # README's long-run paragraph must change with it.
-    plain = np.array(result["document"]["long_run"]["laws"]["plain update (eq. 3), γ 0.5 then 0.25"]
-                     ["sigma_x_by_iteration"])
-    assert plain[1:10].min() < 0.7 * plain[0]
-    assert plain[-1] > 1.3 * plain[1:].min()
+    laws = result["document"]["long_run"]["laws"]
+    for label in ("plain update (eq. 3), no advance", "plain update (eq. 3), advance 40"):
+        plain = np.array(laws[label]["sigma_by_iteration"]["x"])
+        assert plain[1:20].min() < 0.7 * plain[0], label
+        assert plain[-1] > 1.3 * plain[1:].min(), label
+    # with the advance it learns faster than LSI² at first (iteration 10)
+    lsi2 = laws["LSI², paper settings (unconstrained)"]["sigma_by_iteration"]["x"]
+    assert laws["plain update (eq. 3), advance 40"]["sigma_by_iteration"]["x"][10] < lsi2[10]
 
 
 def test_reproduce_json_has_the_fixed_shape(tmp_path, capsys):

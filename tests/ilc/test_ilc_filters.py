@@ -270,3 +270,83 @@ def test_boxcar_filtfilt_validation() -> None:
         lsi2(np.ones(5) * 1j, 1)
     with pytest.raises(ValueError, match="t_l"):
         H(1.0, -0.1)
+
+
+# ------------------------------------------------------------------ the O(n) filter and the ends
+
+
+def _scipy_boxcar_filtfilt(u: np.ndarray, N: int, passes: int) -> np.ndarray:
+    """The reference: MATLAB-style filtfilt with scipy (padtype odd, padlen 3(N-1) cut to n-1)."""
+    import scipy.signal
+
+    x = np.asarray(u, dtype=float)
+    if N == 1:
+        return x.copy()
+    for _ in range(passes):
+        x = scipy.signal.filtfilt(np.ones(N) / N, [1.0], x, axis=0, padtype="odd", padlen=min(3 * (N - 1), len(x) - 1))
+    return x
+
+
+@settings(max_examples=150, deadline=None)
+@given(n=st.integers(1, 400), data=st.data(), passes=st.integers(0, 3), scale=st.floats(0.01, 10.0),
+       offset=st.floats(-10.0, 10.0), seed=st.integers(0, 2**31))
+def test_boxcar_filtfilt_equals_scipy_filtfilt_for_every_length(n, data, passes, scale, offset, seed) -> None:
+    N = data.draw(st.integers(1, n))
+    u = offset + scale * np.random.default_rng(seed).standard_normal((n, 2))
+    np.testing.assert_allclose(boxcar_filtfilt(u, N, passes=passes), _scipy_boxcar_filtfilt(u, N, passes),
+                               rtol=0, atol=1e-12)
+
+
+def _noise_gains(N: int, passes: int, advance_steps: int, edge: str, n: int = 800) -> np.ndarray:
+    """Per-sample noise gain of the learning increment advance(filter(u_fb)): the row norms of its matrix."""
+    identity = np.eye(n)
+    rows = advance(boxcar_filtfilt(identity, N, passes=passes, edge=edge), advance_steps)
+    return np.sqrt(np.sum(rows**2, axis=1))
+
+
+@pytest.mark.parametrize("N, passes", [(60, 2), (30, 2), (200, 2), (61, 1)])
+def test_fitted_ends_keep_every_samples_noise_gain_within_twice_the_interiors(N, passes) -> None:
+    odd = _noise_gains(N, passes, 40, "odd")
+    fitted = _noise_gains(N, passes, 40, "fitted")
+    interior = fitted[len(fitted) // 2]
+    assert odd.max() > 5 * interior  # the paper's ends: the end sample passes its noise unattenuated
+    assert fitted.max() <= 2 * interior, (fitted.max(), interior)
+
+
+@pytest.mark.parametrize("f", [lambda u: lsi2(u, 5, edge="fitted"), lambda u: local_integration(u, 5, edge="fitted"),
+                               lambda u: boxcar_filtfilt(u, 11, edge="fitted")])
+def test_fitted_ends_keep_constants_and_straight_lines(f) -> None:
+    u = 1.0 + 0.3 * np.arange(50.0)
+    np.testing.assert_allclose(f(u), u, atol=1e-12)
+
+
+def test_filter_cost_does_not_grow_with_the_length() -> None:
+    """O(n): the work is the same cumulative sums whatever N (checked by operation count, not time)."""
+    from ilc import filters
+
+    calls = []
+    original = np.cumsum
+
+    def counting(*args, **kwargs):
+        calls.append(np.shape(args[0]))
+        return original(*args, **kwargs)
+
+    u = np.random.default_rng(0).standard_normal((3001, 3))
+    sizes = {}
+    for N in (21, 201):
+        calls.clear()
+        filters.np.cumsum = counting
+        try:
+            boxcar_filtfilt(u, N)
+        finally:
+            filters.np.cumsum = original
+        sizes[N] = sum(np.prod(s) for s in calls)
+    assert sizes[201] <= 1.2 * sizes[21]
+
+
+def test_t_l_and_boxcar_length_convert_both_ways() -> None:
+    from ilc import boxcar_length, boxcar_t_l, samples
+
+    assert boxcar_length(0.295) == 60 and boxcar_t_l(60) == pytest.approx(0.295)
+    assert all(boxcar_length(boxcar_t_l(N)) == N for N in range(1, 202))
+    assert samples(0.3) == 30 and samples(0.1) == 10
