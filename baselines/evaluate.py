@@ -24,6 +24,8 @@ import numpy as np
 import ilc
 import odv_env  # noqa: F401  (registers the environment ids)
 
+from odv_env.envs.zpath_ilc import UPDATES
+
 from .io import write_json
 from .tuners import Tuner, make_schedule_tuner
 
@@ -126,7 +128,9 @@ def best_constant(episodes: int = 8, seed: int = 0, iterations: int = ITERATIONS
     `baselines/policies/best_constant.json`); the result is written to `write_to` if given.
     """
     grid = grid or BEST_CONSTANT_GRID
-    key = {"grid": {k: list(v) for k, v in grid.items()}, "episodes": episodes, "seed": seed, "iterations": iterations}
+    # the update the environment learns with is part of the key: a search on another update is stale
+    key = {"grid": {k: list(v) for k, v in grid.items()}, "episodes": episodes, "seed": seed, "iterations": iterations,
+           "update": UPDATES[0]}
     if cache is not None and Path(cache).exists():
         import json
 

@@ -13,8 +13,8 @@ practice) prevents that in two ways, both here and both optional:
   plant could not follow. For a filtering law (LSI²) the increment then fades out smoothly around
   the masked samples; masking the increment itself instead would put a step into the memory at
   every edge of the mask, every trial, and that high-frequency content accumulates (on the
-  vehicle's Z-path the orientation σ grew 2.7x over 500 iterations that way, against 1.0x with the
-  mask on the input; ``odv_env``'s docs give the whole comparison).
+  vehicle's Z-path the orientation σ doubles over 500 iterations that way and stays flat with the
+  mask on the input; ``scripts/constrained_update_study.py`` in the repository measures it).
 
 :class:`Constrained` wraps any law with either or both; its ``update`` returns a feasible
 feedforward. Which one a loop uses by default is the caller's decision (``odv_env`` documents its

@@ -143,7 +143,7 @@ MAX_POSITION_ERROR_M = 5.0
 DIVERGENCE_FACTOR = 5.0
 """A pass whose σ on any axis exceeds this multiple of iteration 0's has diverged."""
 UPDATES = ("constrained", "paper")
-"""``update=`` choices: the constrained LSI² update (default), or the paper's unconstrained one."""
+"""``update=`` choices: the constrained LSI² update (default, first), or the paper's unconstrained one."""
 _SIGMA_FLOOR = 1e-9  # log σ's lower bound (m or rad): only a noiseless, perfect pass gets there
 _DFT_PAD = 4  # zero-padding of the u_fb DFT: as fine a peak as ilc's default 8 here, at half the cost
 _AXES = ("x", "y", "theta")
@@ -161,7 +161,7 @@ class ZPathILCEnv(gym.Env[np.ndarray, np.ndarray]):
                  gamma_range: tuple[float, float] = GAMMA_RANGE, t_l_range: tuple[float, float] = T_L_RANGE_S,
                  advance_range: tuple[int, int] = ADVANCE_RANGE, high_frequency_hz: float = HIGH_FREQUENCY_HZ,
                  max_position_error_m: float = MAX_POSITION_ERROR_M, divergence_factor: float = DIVERGENCE_FACTOR,
-                 update: str = "constrained") -> None:
+                 update: str = UPDATES[0]) -> None:
         if split not in SPLITS:
             raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
         if render_mode is not None and render_mode not in RENDER_MODES:
@@ -309,7 +309,10 @@ class ZPathILCEnv(gym.Env[np.ndarray, np.ndarray]):
         lo, hi = self.gamma_range
         gamma = lo + u["gamma"] * (hi - lo)
         q = self._q_lo + np.rint(u["t_l"] * self._q_count)
-        t_l = q * self.dt / 2.0 if self.filter == "filtfilt" else q * self.dt  # as ilc.PaperRule writes N
+        if self.filter == "filtfilt":  # q = N - 1 samples of the boxcar
+            t_l = np.array([ilc.boxcar_t_l(int(n_minus_1) + 1, self.dt) for n_minus_1 in q])
+        else:  # q = M
+            t_l = q * self.dt
         if self.learn_advance:
             lo, hi = self.advance_range
             advance = (lo + np.rint(u["advance"] * (hi - lo))).astype(int)

@@ -4,7 +4,8 @@ and the saturation flags the kernel reports."""
 
 from __future__ import annotations
 
-import math
+import importlib.util
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -14,21 +15,12 @@ import odv_env
 from odv_env import SimConfig, VehicleParams, kernel
 
 ILC = "ODV-ZPathILC-v0"
+_STUDY = Path(__file__).resolve().parents[2] / "scripts" / "constrained_update_study.py"
+_spec = importlib.util.spec_from_file_location("constrained_update_study", _STUDY)
+study = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(study)
+fast_reversal_script = study.fast_reversal_script  # the README's study and this test share one path
 PAPER_T_L = 0.295
-
-
-def fast_reversal_script(speed: float = 1.2, leg_m: float = 4.0, reversal_deg: float = 160.0, spin_deg: float = 30.0,
-                         legs: int = 4) -> str:
-    """Straight legs at `speed` joined by `reversal_deg` turns of the direction of travel, spinning
-    back and forth by `spin_deg` (the start at speed from rest and every reversal are infeasible)."""
-    commands, x, y, heading, theta = [], 0.0, 0.0, 0.0, 0.0
-    for i in range(legs):
-        x += leg_m * math.cos(math.radians(heading))
-        y += leg_m * math.sin(math.radians(heading))
-        theta += spin_deg if i % 2 == 0 else -spin_deg
-        commands.append(f"translatewithspin({x:.3f},{y:.3f},{speed},{theta:g});")
-        heading += reversal_deg if i % 2 == 0 else -reversal_deg
-    return " ".join(commands)
 
 
 def test_the_papers_settings_do_not_wind_up_over_500_iterations():

@@ -254,7 +254,7 @@ def test_ilc_action_mapping_is_exact_for_the_paper_settings_and_round_trips():
     assert s.gamma.tolist() == [0.5] * 3 and s.advance.tolist() == [40] * 3
     assert s.filter == "filtfilt" and s.passes == 2
     assert s.law().update(np.zeros((200, 3)), np.ones((200, 3))).shape == (200, 3)
-    assert all(int(np.rint(2 * t / 0.01)) + 1 == 60 for t in s.t_l)  # ilc.LSI2's boxcar length
+    assert all(ilc.boxcar_length(t) == 60 for t in s.t_l)  # ilc.LSI2's boxcar length
     assert env.action_to_settings(env.settings_to_action(0.25, PAPER_T_L, 40)).gamma.tolist() == [0.25] * 3
     lo = env.action_to_settings(-np.ones(2, np.float32))
     hi = env.action_to_settings(np.ones(2, np.float32))
