@@ -55,6 +55,7 @@ N = round(2 T_L/dt) + 1 (:func:`boxcar_length`), whose inverse is T_L = (N - 1) 
 
 from __future__ import annotations
 
+import functools
 from typing import Literal
 
 import numpy as np
@@ -140,14 +141,23 @@ def _end_pivots(x: np.ndarray, edge: str, support: int) -> tuple[np.ndarray, np.
     if edge == "odd":
         return x[:, :1], x[:, -1:]
     w = min(support, x.shape[1])
-    t = np.arange(w) - (w - 1) / 2.0
-    tt = float(t @ t)
-    weights = np.stack([np.full(w, 1.0 / w), t / tt if tt > 0 else np.zeros(w)], axis=1)  # mean, slope
+    t, weights = _line_fit(w)
     ends = []
     for seg, t_end in ((x[:, :w], t[0]), (x[:, -w:], t[-1])):
         fit = seg @ weights  # (k, 2): mean and slope of the centred line
         ends.append((fit[:, 0] + fit[:, 1] * t_end)[:, None])
     return ends[0], ends[1]
+
+
+@functools.lru_cache(maxsize=64)
+def _line_fit(w: int) -> tuple[np.ndarray, np.ndarray]:
+    """Centred sample times t (w,) and the (w, 2) weights whose products give a line's mean and slope."""
+    t = np.arange(w) - (w - 1) / 2.0
+    tt = float(t @ t)
+    weights = np.stack([np.full(w, 1.0 / w), t / tt if tt > 0 else np.zeros(w)], axis=1)
+    t.setflags(write=False)
+    weights.setflags(write=False)
+    return t, weights
 
 
 def _reflect(x: np.ndarray, half: int, pivots: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
@@ -293,7 +303,8 @@ def advance(u: ArrayLike, steps: int, axis: int = 0) -> np.ndarray:
     A negative ``steps`` delays instead, holding the first sample.
     """
     steps = steps if type(steps) is int else check_int(steps, "steps", low=-np.inf)  # hot path: skip for ints
-    x = np.moveaxis(as_signal(u), axis, 0)
+    x = as_signal(u)
+    x = x if axis == 0 else np.moveaxis(x, axis, 0)
     n = x.shape[0]
     out = np.empty_like(x)
     k = min(abs(steps), n)
@@ -303,7 +314,7 @@ def advance(u: ArrayLike, steps: int, axis: int = 0) -> np.ndarray:
     else:
         out[k:] = x[: n - k]
         out[:k] = x[0]
-    return np.moveaxis(out, 0, axis)
+    return out if axis == 0 else np.moveaxis(out, 0, axis)
 
 
 # --------------------------------------------------------------------------------------------

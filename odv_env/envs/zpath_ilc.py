@@ -104,6 +104,7 @@ Rendering
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any, Sequence
 
@@ -244,7 +245,7 @@ class ZPathILCEnv(gym.Env[np.ndarray, np.ndarray]):
         self._settings_obs = np.zeros(9)
         record = self.history[-1]
         diverged, reason = self.history.diverged, self.history.reason
-        sigma = self._sigma(record.error, diverged)
+        sigma = self._sigma(record.sigma, diverged)
         self.sigmas = [sigma]
         self._update_features(record.u_fb, record.u_ff)
         self._done = False  # even a failed iteration 0 gets a step: its update then ends the episode cleanly
@@ -268,7 +269,7 @@ class ZPathILCEnv(gym.Env[np.ndarray, np.ndarray]):
             reward = -(self.iterations - i + 1) * float(np.mean(self._log_sigma_max - np.log(self.sigmas[0])))
         else:
             self._update_features(record.u_fb, record.u_ff)
-            sigma = self._sigma(record.error, False)
+            sigma = self._sigma(record.sigma, False)
             reward = -float(np.mean(np.log(sigma) - np.log(self.sigmas[0])))
         self.sigmas.append(sigma)
         terminated = diverged
@@ -391,11 +392,11 @@ class ZPathILCEnv(gym.Env[np.ndarray, np.ndarray]):
             return settings
         return settings.replace(t_l=np.minimum(settings.t_l, longest))
 
-    def _sigma(self, error: np.ndarray, diverged: bool) -> np.ndarray:
-        """Per-axis σ (m, m, rad), in [floor, σ_max] (σ_max when diverged)."""
+    def _sigma(self, sigma: np.ndarray, diverged: bool) -> np.ndarray:
+        """A pass's per-axis σ (m, m, rad) as observed: in [floor, σ_max] (σ_max when diverged)."""
         if diverged:
             return np.exp(self._log_sigma_max)
-        return np.clip(ilc.sigma(error), _SIGMA_FLOOR, np.exp(self._log_sigma_max))
+        return np.clip(sigma, _SIGMA_FLOOR, np.exp(self._log_sigma_max))
 
     def _update_features(self, u_fb: np.ndarray, u_ff: np.ndarray) -> None:
         if not (np.all(np.isfinite(u_fb)) and np.all(np.isfinite(u_ff))):
@@ -406,7 +407,7 @@ class ZPathILCEnv(gym.Env[np.ndarray, np.ndarray]):
         nfft = scipy.fft.next_fast_len(n, real=True)  # zero-padding: the share barely moves, the FFT is 10x faster
         spectrum = scipy.fft.rfft(np.ascontiguousarray(u_ff.T), n=nfft, axis=1)  # rows: cheap reductions
         power = spectrum.real**2 + spectrum.imag**2
-        high = scipy.fft.rfftfreq(nfft, self.dt) > self.high_frequency_hz
+        high = _above(nfft, self.dt, self.high_frequency_hz)
         total = power.sum(axis=1)
         with np.errstate(invalid="ignore", divide="ignore"):
             self._features[3:] = np.where(total > 0, power[:, high].sum(axis=1) / total, 0.0)
@@ -427,6 +428,14 @@ class ZPathILCEnv(gym.Env[np.ndarray, np.ndarray]):
         if self._trial is None or self._trial.last is None:
             raise RuntimeError("call reset() first")
         return self._trial.last
+
+
+@functools.lru_cache(maxsize=16)
+def _above(nfft: int, dt: float, hz: float) -> np.ndarray:
+    """The rfft bins of an nfft-point transform above ``hz`` (read-only; one per path length)."""
+    mask = scipy.fft.rfftfreq(nfft, dt) > hz
+    mask.setflags(write=False)
+    return mask
 
 
 def _range(value: Sequence[float], name: str, integer: bool = False) -> tuple:
