@@ -275,7 +275,7 @@ def _physics_substep(h, p, wheel_pos, body, wheel):
     return flags
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)  # nogil: passes of different paths run in parallel threads
 def advance(k0, k1, ref_pose, ref_vel, u_ff, noise, p, wheel_pos, body, wheel, pi_integral,
             out_true, out_meas, out_error, out_u_fb, out_command, out_angle, out_speed, out_saturation):
     """Run control periods k0 .. k1-1 of a pass, updating the state arrays in place.

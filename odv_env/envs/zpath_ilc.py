@@ -100,18 +100,20 @@ info
 Rendering
     ``"rgb_array"`` / ``"human"``: the path with iteration 0's and the last pass's tracks, and the
     learning curve (σ per axis against iteration).
+
+The logic (spaces, action map, observation, reward, learning step, info) lives in
+``odv_env.envs.trial_to_trial.TrialToTrialCore``, shared with ``odv_env.wrappers.TrialToTrial``: this
+environment is that wrapper around ``ODV-ZPath-v0`` with the per-period protocol replaced by whole
+passes in the kernel (the fast path; a test checks both give the same σ sequence).
 """
 
 from __future__ import annotations
 
-import functools
 import math
-from typing import Any, Sequence
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
-import scipy.fft
-from gymnasium import spaces
 
 import ilc
 
@@ -120,37 +122,21 @@ from ..render import RENDER_MODES, PassRenderer
 from ..scenarios import SPLITS, Scenario, episode_scenario
 from ..simulator import PassResult
 from ..trial import Trial, feedforward_bounds
+from .trial_to_trial import (ADVANCE_RANGE, DIVERGENCE_FACTOR, FILTER, GAMMA_RANGE, HIGH_FREQUENCY_HZ, ITERATIONS,
+                             PAPER_ADVANCE, T_L_RANGE_S, UPDATES, TrialToTrialCore)
 
 __all__ = ["ZPathILCEnv", "GAMMA_RANGE", "T_L_RANGE_S", "ADVANCE_RANGE", "PAPER_ADVANCE", "ITERATIONS",
-           "DIVERGENCE_FACTOR", "UPDATES"]
+           "DIVERGENCE_FACTOR", "UPDATES", "FILTER", "MAX_POSITION_ERROR_M", "AXES", "INFO_SCALE"]
 
-# Defaults, in one place.
-ITERATIONS = 10
-"""K: learning updates (steps) per episode."""
-GAMMA_RANGE = (0.0, 2.0)
-"""γ at action -1 and +1 (the paper: 0.5, 0.25; eq. (18): γ <= √2)."""
-T_L_RANGE_S = (0.0, 1.0)
-"""T_L [s] at action -1 and +1 (the paper's N = 40..80 is T_L = 0.195..0.395 s)."""
-ADVANCE_RANGE = (0, 100)
-"""Phase advance [samples] at action -1 and +1, when it is learned."""
-PAPER_ADVANCE = 40
-"""The fixed phase advance [samples] when it is not learned (Sec. 4)."""
-FILTER = "filtfilt"
-"""The paper's realisation of LSI² (``ilc.LSI2(filter="filtfilt")``; passes default 2)."""
-HIGH_FREQUENCY_HZ = 2.0
-"""Above this, u_ff's energy counts as high-frequency (a 0.295 s boxcar's first zero is 1.7 Hz)."""
 MAX_POSITION_ERROR_M = 5.0
 """A pass whose x or y error exceeds this has diverged."""
-DIVERGENCE_FACTOR = 5.0
-"""A pass whose σ on any axis exceeds this multiple of iteration 0's has diverged."""
-UPDATES = ("constrained", "paper")
-"""``update=`` choices: the constrained LSI² update (default, first), or the paper's unconstrained one."""
-_SIGMA_FLOOR = 1e-9  # log σ's lower bound (m or rad): only a noiseless, perfect pass gets there
-_DFT_PAD = 4  # zero-padding of the u_fb DFT: as fine a peak as ilc's default 8 here, at half the cost
-_AXES = ("x", "y", "theta")
+AXES = ("x", "y", "theta_deg")
+"""info["sigma"] keys: x and y in m, theta in degrees (Table 1's units)."""
+INFO_SCALE = (1.0, 1.0, 180.0 / math.pi)
+"""From σ's units (m, m, rad) to info["sigma"]'s."""
 
 
-class ZPathILCEnv(gym.Env[np.ndarray, np.ndarray]):
+class ZPathILCEnv(TrialToTrialCore, gym.Env[np.ndarray, np.ndarray]):
     """Trial-to-trial ILC tuning: the action sets the next LSI² update, a step runs one whole pass."""
 
     metadata = {"render_modes": RENDER_MODES, "render_fps": 4}
@@ -167,66 +153,21 @@ class ZPathILCEnv(gym.Env[np.ndarray, np.ndarray]):
             raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode must be one of {RENDER_MODES} or None, got {render_mode!r}")
-        if not (isinstance(iterations, (int, np.integer)) and iterations >= 1):
-            raise ValueError(f"iterations must be an int >= 1, got {iterations!r}")
-        if filter not in ilc.laws.FILTERS:
-            raise ValueError(f"filter must be one of {ilc.laws.FILTERS}, got {filter!r}")
-        if update not in UPDATES:
-            raise ValueError(f"update must be one of {UPDATES}, got {update!r}")
-        self.update = update
-        self.edge = "fitted" if update == "constrained" else "odd"
+        if not (math.isfinite(max_position_error_m) and max_position_error_m > 0):
+            raise ValueError(f"max_position_error_m must be finite and > 0, got {max_position_error_m!r}")
+        self.max_position_error_m = float(max_position_error_m)
+        limit = self.max_position_error_m
+        self._init_core(axes=AXES, info_scale=INFO_SCALE, sigma_max=(limit, limit, math.pi),
+                        max_abs_error=(limit, limit, math.inf), dt=0.01, iterations=iterations, per_axis=per_axis,
+                        learn_advance=learn_advance, advance=advance, filter=filter, passes=passes,
+                        gamma_range=gamma_range, t_l_range=t_l_range, advance_range=advance_range,
+                        high_frequency_hz=high_frequency_hz, divergence_factor=divergence_factor, update=update)
         self.split, self._scenario, self._script, self._config = split, scenario, script, config
         self.render_mode = render_mode
-        self.iterations = int(iterations)
-        self.per_axis, self.learn_advance = bool(per_axis), bool(learn_advance)
-        self.filter = filter
-        self.passes = ilc.laws.default_passes(filter) if passes is None else passes
-        ilc.Settings(1.0, 0.0, 0, filter, self.passes)  # validates passes now rather than at the first step
-        self.dt = 0.01
-        self.gamma_range = _range(gamma_range, "gamma_range")
-        self.t_l_range = _range(t_l_range, "t_l_range")
-        self.advance_range = _range(advance_range, "advance_range", integer=True)
-        self.advance = _range((advance, advance), "advance", integer=True)[0]
-        # T_L lives on the filter's grid: half samples for filtfilt's boxcar (N = 1 + 2 T_L/dt), whole
-        # samples for eq. (4)'s M; the action picks a grid point, so a setting maps back exactly.
-        self._t_l_step = self.dt / 2.0 if filter == "filtfilt" else self.dt
-        self._q_lo = math.ceil(self.t_l_range[0] / self._t_l_step - 1e-9)
-        self._q_count = math.floor(self.t_l_range[1] / self._t_l_step + 1e-9) - self._q_lo
-        for name, value, low in (("high_frequency_hz", high_frequency_hz, 0.0),
-                                 ("max_position_error_m", max_position_error_m, 0.0),
-                                 ("divergence_factor", divergence_factor, 1.0)):
-            if not (math.isfinite(value) and value > low):
-                raise ValueError(f"{name} must be finite and > {low:g}, got {value!r}")
-        self.high_frequency_hz = float(high_frequency_hz)
-        self.max_position_error_m = float(max_position_error_m)
-        self.divergence_factor = float(divergence_factor)
-        self._log_sigma_max = np.log([self.max_position_error_m, self.max_position_error_m, math.pi])
-        self._log_floor = math.log(_SIGMA_FLOOR)
-
-        width = 3 if self.per_axis else 1
-        self._blocks = ("gamma", "t_l") + (("advance",) if self.learn_advance else ())
-        self.action_space = spaces.Box(-1.0, 1.0, (width * len(self._blocks),), dtype=np.float32)
-        span = self._log_sigma_max - self._log_floor
-        settings_high = np.concatenate([np.full(3, self.gamma_range[1]), np.full(3, self.t_l_range[1]),
-                                        np.full(3, max(self.advance_range[1], self.advance))])
-        low = np.concatenate([np.full(3, self._log_floor), -span, -span, np.zeros(3), np.zeros(3), np.zeros(9), [0.0]])
-        high = np.concatenate([self._log_sigma_max, span, span, np.full(3, math.pi / self.dt), np.ones(3),
-                               settings_high, [self.iterations]])
-        self.observation_space = spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
-
         self.scenario: Scenario | None = None
         self.trajectory = None
         self.noise_seed: int | None = None
-        self.iteration = 0
-        self.sigmas: list[np.ndarray] = []  # per pass, m, m, rad (capped at σ_max)
-        self.history: ilc.History | None = None
-        """The ILC memory: every pass of the episode (``ilc.IterationRecord``s, settings as applied)."""
-        self._learner: ilc.Learner | None = None
-        self._trial: Trial | None = None
-        self._features = np.zeros(6)  # dominant frequency (3), high-frequency share (3): last finite values
-        self._settings_obs = np.zeros(9)
         self._first: PassResult | None = None
-        self._done = True
         self._renderer = PassRenderer(render_mode, learning_curve=True) if render_mode is not None else None
 
     # ------------------------------------------------------------------ gymnasium API
@@ -237,50 +178,23 @@ class ZPathILCEnv(gym.Env[np.ndarray, np.ndarray]):
                                          self.np_random)
         self.trajectory = self.scenario.trajectory(self.dt)
         self.noise_seed = int(self.np_random.integers(2**63 - 1))
-        self._trial = Trial(self.trajectory, self.scenario.config, seed=self.noise_seed)
-        self._learner = self.learner(self.scenario.config)
-        self.history = self._learner.start(self._trial, np.zeros((self.trajectory.n, 3)), self.dt)  # feedback only
-        self._first = self._trial.last
-        self.iteration = 0
-        self._settings_obs = np.zeros(9)
-        record = self.history[-1]
-        diverged, reason = self.history.diverged, self.history.reason
-        sigma = self._sigma(record.sigma, diverged)
-        self.sigmas = [sigma]
-        self._update_features(record.u_fb, record.u_ff)
-        self._done = False  # even a failed iteration 0 gets a step: its update then ends the episode cleanly
-        obs = self._observation(sigma, sigma)
+        trial = Trial(self.trajectory, self.scenario.config, seed=self.noise_seed)
+        obs, info = self._core_reset(trial, self.trajectory.n, self.learner(self.scenario.config),
+                                     {"noise_seed": self.noise_seed, "scenario": self.scenario.name})
+        self._first = trial.last
         if self.render_mode == "human":
             self.render()
-        return obs, self._info(sigma, diverged, reason)
+        return obs, info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
-        if self._done:
-            raise RuntimeError("the episode is over (or reset() was never called): call reset() first")
-        settings = self._fit_to_path(self.action_to_settings(action))
-        record = self._learner.step(self.history, self._trial, settings)
-        i = self.iteration + 1
-        diverged, reason = self.history.diverged, self.history.reason
-        self.iteration = i
-        self._settings_obs = np.concatenate([settings.gamma, settings.t_l, settings.advance]).astype(float)
-        previous = self.sigmas[-1]
-        if diverged:
-            sigma = np.exp(self._log_sigma_max)
-            reward = -(self.iterations - i + 1) * float(np.mean(self._log_sigma_max - np.log(self.sigmas[0])))
-        else:
-            self._update_features(record.u_fb, record.u_ff)
-            sigma = self._sigma(record.sigma, False)
-            reward = -float(np.mean(np.log(sigma) - np.log(self.sigmas[0])))
-        self.sigmas.append(sigma)
-        terminated = diverged
-        truncated = not diverged and i >= self.iterations
-        self._done = terminated or truncated
-        obs = self._observation(sigma, previous)
-        info = self._info(sigma, diverged, reason)
-        info["settings"] = settings.as_dict()
+        result = self._core_step(action)
         if self.render_mode == "human":
             self.render()
-        return obs, reward, terminated, truncated, info
+        return result
+
+    def learner(self, config: SimConfig) -> ilc.Learner:
+        """The learning step this environment takes on a vehicle ``config``: its update and divergence rule."""
+        return self._make_learner(feedforward_bounds(config))
 
     def render(self) -> np.ndarray | None:
         if self._renderer is None:
@@ -290,8 +204,7 @@ class ZPathILCEnv(gym.Env[np.ndarray, np.ndarray]):
         if self._trial is None:
             raise RuntimeError("call reset() before render()")
         last = self._trial.last
-        sigma = np.array(self.sigmas)
-        sigma[:, 2] = np.degrees(sigma[:, 2])
+        sigma = np.array(self.sigmas) * np.asarray(INFO_SCALE)
         return self._renderer.frame(self.trajectory.pose, last.true_pose, first_track=self._first.true_pose,
                                     sigma=sigma, title=f"{self.scenario.name}  iteration {self.iteration}")
 
@@ -299,160 +212,8 @@ class ZPathILCEnv(gym.Env[np.ndarray, np.ndarray]):
         if self._renderer is not None:
             self._renderer.close()
 
-    # ------------------------------------------------------------------ actions <-> settings
-
-    def action_to_settings(self, action: Any) -> ilc.Settings:
-        """The LSI² settings an action stands for (per axis), after checking it is in the space."""
-        a = self._check_action(action)
-        width = 3 if self.per_axis else 1
-        blocks = {name: np.broadcast_to(a[b * width:(b + 1) * width], 3) for b, name in enumerate(self._blocks)}
-        u = {name: (values.astype(np.float64) + 1.0) / 2.0 for name, values in blocks.items()}
-        lo, hi = self.gamma_range
-        gamma = lo + u["gamma"] * (hi - lo)
-        q = self._q_lo + np.rint(u["t_l"] * self._q_count)
-        if self.filter == "filtfilt":  # q = N - 1 samples of the boxcar
-            t_l = np.array([ilc.boxcar_t_l(int(n_minus_1) + 1, self.dt) for n_minus_1 in q])
-        else:  # q = M
-            t_l = q * self.dt
-        if self.learn_advance:
-            lo, hi = self.advance_range
-            advance = (lo + np.rint(u["advance"] * (hi - lo))).astype(int)
-        else:
-            advance = np.full(3, self.advance)
-        return ilc.Settings(gamma, t_l, advance, self.filter, self.passes, self.edge)
-
-    def settings_to_action(self, gamma: float | Sequence[float], t_l: float | Sequence[float],
-                           advance: int | Sequence[int] | None = None) -> np.ndarray:
-        """The action (float32) that gives these settings: γ, T_L [s] and advance [samples], each a
-        scalar or one per axis (per-axis values need ``per_axis=True`` unless they are equal).
-
-        T_L is snapped to the filter's grid (filtfilt: N = 1 + 2 T_L/dt, so the paper's N = 60 is
-        T_L = 0.295 s); ``advance`` may be left out (or equal the fixed one) when it is not learned.
-        ValueError when a setting is outside its range.
-        """
-        blocks = {"gamma": self._per_axis_setting(gamma, "gamma"), "t_l": self._per_axis_setting(t_l, "t_l")}
-        lo, hi = self.gamma_range
-        a = {"gamma": _to_unit(blocks["gamma"], lo, hi, "gamma")}
-        q = np.rint(blocks["t_l"] / self._t_l_step) - self._q_lo
-        if np.any(q < 0) or np.any(q > self._q_count):
-            raise ValueError(f"t_l {t_l!r} s is outside t_l_range {self.t_l_range}")
-        a["t_l"] = 2.0 * q / self._q_count - 1.0 if self._q_count else np.zeros_like(q)
-        if self.learn_advance:
-            if advance is None:
-                raise ValueError("advance is part of the action (learn_advance=True): give it")
-            lo, hi = self.advance_range
-            a["advance"] = _to_unit(self._per_axis_setting(advance, "advance"), lo, hi, "advance")
-        elif advance is not None and not np.all(np.asarray(advance) == self.advance):
-            raise ValueError(f"advance is fixed at {self.advance} samples (learn_advance=False), got {advance!r}")
-        return np.concatenate([a[name] for name in self._blocks]).astype(np.float32)
-
-    def _per_axis_setting(self, value: Any, name: str) -> np.ndarray:
-        arr = np.atleast_1d(np.asarray(value, dtype=np.float64))
-        if arr.shape not in ((1,), (3,)) or not np.all(np.isfinite(arr)):
-            raise ValueError(f"{name} must be one finite number or one per axis (3), got {value!r}")
-        if not self.per_axis:
-            if not np.all(arr == arr[0]):
-                raise ValueError(f"{name} is shared by the axes (per_axis=False), got different values {value!r}")
-            return arr[:1]
-        return np.broadcast_to(arr, 3).copy()
-
-    def _check_action(self, action: Any) -> np.ndarray:
-        shape = self.action_space.shape
-        try:
-            a = np.asarray(action, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError(f"action must be {shape[0]} numbers in [-1, 1], got {action!r}") from None
-        if a.shape != shape:
-            raise ValueError(f"action must have shape {shape} ({self._layout()}), got shape {a.shape}: {action!r}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"action must be finite, got {action!r} (NaN or infinite entries)")
-        if np.any(np.abs(a) > 1.0):
-            raise ValueError(f"action {action!r} is outside the action space [-1, 1]^{shape[0]}")
-        return a
-
-    def _layout(self) -> str:
-        axes = [f"{b}_{ax}" for b in self._blocks for ax in _AXES] if self.per_axis else list(self._blocks)
-        return ", ".join(axes)
-
-    # ------------------------------------------------------------------ measurements
-
-    def learner(self, config: SimConfig) -> ilc.Learner:
-        """The learning step this environment takes on a vehicle ``config``: its update and divergence rule."""
-        divergence = ilc.Divergence(sigma_factor=self.divergence_factor,
-                                    max_abs_error=(self.max_position_error_m, self.max_position_error_m, math.inf))
-        if self.update == "paper":
-            return ilc.Learner(divergence=divergence)
-        return ilc.Learner(constraint=feedforward_bounds(config), mask_saturated=True, divergence=divergence)
-
-    def _fit_to_path(self, settings: ilc.Settings) -> ilc.Settings:
-        """Cap T_L so that the filter fits in the path (boxcar N <= n, eq. (4)'s 2M+1 <= n)."""
-        n = self.trajectory.n
-        longest = ilc.boxcar_t_l(n, self.dt) if self.filter == "filtfilt" else ((n - 1) // 2) * self.dt
-        if np.all(settings.t_l <= longest):
-            return settings
-        return settings.replace(t_l=np.minimum(settings.t_l, longest))
-
-    def _sigma(self, sigma: np.ndarray, diverged: bool) -> np.ndarray:
-        """A pass's per-axis σ (m, m, rad) as observed: in [floor, σ_max] (σ_max when diverged)."""
-        if diverged:
-            return np.exp(self._log_sigma_max)
-        return np.clip(sigma, _SIGMA_FLOOR, np.exp(self._log_sigma_max))
-
-    def _update_features(self, u_fb: np.ndarray, u_ff: np.ndarray) -> None:
-        if not (np.all(np.isfinite(u_fb)) and np.all(np.isfinite(u_ff))):
-            return  # keep the last finite values
-        omega = ilc.dominant_frequency(u_fb, self.dt, pad_factor=_DFT_PAD)
-        self._features[:3] = np.where(np.isfinite(omega), omega, 0.0)
-        n = u_ff.shape[0]
-        nfft = scipy.fft.next_fast_len(n, real=True)  # zero-padding: the share barely moves, the FFT is 10x faster
-        spectrum = scipy.fft.rfft(np.ascontiguousarray(u_ff.T), n=nfft, axis=1)  # rows: cheap reductions
-        power = spectrum.real**2 + spectrum.imag**2
-        high = _above(nfft, self.dt, self.high_frequency_hz)
-        total = power.sum(axis=1)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            self._features[3:] = np.where(total > 0, power[:, high].sum(axis=1) / total, 0.0)
-
-    def _observation(self, sigma: np.ndarray, previous: np.ndarray) -> np.ndarray:
-        log_s = np.log(sigma)
-        obs = np.concatenate([log_s, log_s - np.log(previous), log_s - np.log(self.sigmas[0]), self._features,
-                              self._settings_obs, [self.iteration]])
-        return np.clip(obs, self.observation_space.low, self.observation_space.high).astype(np.float32)
-
-    def _info(self, sigma: np.ndarray, diverged: bool, reason: str) -> dict[str, Any]:
-        return {"iteration": self.iteration,
-                "sigma": {"x": float(sigma[0]), "y": float(sigma[1]), "theta_deg": float(np.degrees(sigma[2]))},
-                "diverged": diverged, "reason": reason, "noise_seed": self.noise_seed, "scenario": self.scenario.name}
-
     def pass_result(self) -> PassResult:
         """The latest pass (all its signals)."""
         if self._trial is None or self._trial.last is None:
             raise RuntimeError("call reset() first")
         return self._trial.last
-
-
-@functools.lru_cache(maxsize=16)
-def _above(nfft: int, dt: float, hz: float) -> np.ndarray:
-    """The rfft bins of an nfft-point transform above ``hz`` (read-only; one per path length)."""
-    mask = scipy.fft.rfftfreq(nfft, dt) > hz
-    mask.setflags(write=False)
-    return mask
-
-
-def _range(value: Sequence[float], name: str, integer: bool = False) -> tuple:
-    try:
-        lo, hi = (float(v) for v in value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a pair (low, high), got {value!r}") from None
-    if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo <= hi):
-        raise ValueError(f"{name} must satisfy 0 <= low <= high (finite), got {value!r}")
-    if integer:
-        if lo != int(lo) or hi != int(hi):
-            raise ValueError(f"{name} must be whole samples, got {value!r}")
-        return int(lo), int(hi)
-    return lo, hi
-
-
-def _to_unit(values: np.ndarray, lo: float, hi: float, name: str) -> np.ndarray:
-    if np.any(values < lo) or np.any(values > hi):
-        raise ValueError(f"{name} {values.tolist()} is outside its range [{lo:g}, {hi:g}]")
-    return 2.0 * (values - lo) / (hi - lo) - 1.0 if hi > lo else np.zeros_like(values)
