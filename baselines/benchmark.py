@@ -54,6 +54,21 @@ class BenchmarkConfig:
     max_seeds: int | None = None
     best_constant_episodes: int = 8
     best_constant_cache: Path | None = POLICIES_DIR / "best_constant.json"
+    rules_only: bool = False
+    """Benchmark the rule-based tuners alone; otherwise a learned tuner must be found in `policies`."""
+    trust_pickle: bool = False
+    """Also load stable-baselines3's pickle-based runs (model.zip): only for runs you trust."""
+
+    def __post_init__(self) -> None:
+        for name in ("test_scenarios", "paper_episodes", "iterations", "best_constant_episodes"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"BenchmarkConfig.{name} must be an int >= 1, got {value!r}")
+        if self.max_seeds is not None and (isinstance(self.max_seeds, bool) or not isinstance(self.max_seeds, int)
+                                           or self.max_seeds < 1):
+            raise ValueError(f"BenchmarkConfig.max_seeds must be an int >= 1 or None (all), got {self.max_seeds!r}; "
+                             "for the rules alone set rules_only")
+        self.policies = Path(self.policies)
 
     @classmethod
     def quick(cls, **overrides: Any) -> "BenchmarkConfig":
@@ -85,14 +100,29 @@ def pi_only_episodes(split: str, episodes: int, seed: int, iterations: int) -> l
 
 
 def learned_models(config: BenchmarkConfig) -> dict[str, list[Path]]:
-    """Run folders of the learned tuners: <policies>/<algo>/seed<k>/ with a model.zip."""
+    """Run folders of the learned tuners: <policies>/<algo>/seed<k>/ with a policy (policy.json; with
+    `trust_pickle` also stable-baselines3's model.zip). Raises FileNotFoundError when there is none
+    and the benchmark is not `rules_only` (a benchmark without them has no learned rows and no
+    comparisons: it must not pass for a complete one)."""
+    from .policy_io import POLICY_JSON, SB3_MODEL
+
+    if config.rules_only:
+        return {}
+    hint = "; for the rule-based tuners alone use --rules-only"
+    if not config.policies.is_dir():
+        raise FileNotFoundError(2, f"no policies folder {config.policies} (expected <algo>/seed<k>/ runs){hint}",
+                                str(config.policies))
     found = {}
     for algo in config.algos:
-        runs = sorted((config.policies / algo).glob("seed*/model.zip"))
+        runs = sorted(p for p in (config.policies / algo).glob("seed*")
+                      if (p / POLICY_JSON).is_file() or (p / SB3_MODEL).is_file())
         if config.max_seeds is not None:
             runs = runs[:config.max_seeds]
         if runs:
-            found[f"rl-{algo}"] = [r.parent for r in runs]
+            found[f"rl-{algo}"] = runs
+    if not found:
+        raise FileNotFoundError(2, f"no trained policies in {config.policies} (expected "
+                                   f"{'/'.join(config.algos)}/seed<k>/{POLICY_JSON}){hint}", str(config.policies))
     return found
 
 
@@ -148,11 +178,17 @@ def run_benchmark(config: BenchmarkConfig, log: Any = None, out: Path | None = N
     say = log or (lambda message: None)
     it = config.iterations
     splits = {"test": config.test_scenarios, "paper": config.paper_episodes}
+    # Load every learned tuner first: a bad policy folder fails now, not after the rules have run.
+    models = learned_models(config)
+    missing = [algo for algo in config.algos if f"rl-{algo}" not in models]
+    if models and missing:
+        say(f"benchmark: no {', '.join(missing)} policies in {config.policies}; those rows are left out")
+    policies = {name: [PolicyTuner.load(run, name, trust_pickle=config.trust_pickle) for run in runs]
+                for name, runs in models.items()}
     say(f"benchmark: best constant by grid search on train ({config.best_constant_episodes} scenarios)")
     best = best_constant(config.best_constant_episodes, seed=0, iterations=it, cache=config.best_constant_cache,
                          write_to=None if out is None else Path(out) / "best_constant.json")
     best_pair = (best["best"]["gamma"], best["best"]["t_l"])
-    models = learned_models(config)
     rows, comparisons, curves, schedules = [], [], {}, {}
     for split, count in splits.items():
         say(f"benchmark: {split} split, {count} episodes per tuner")
@@ -163,8 +199,8 @@ def run_benchmark(config: BenchmarkConfig, log: Any = None, out: Path | None = N
         }
         for name in RULES:
             results[name] = evaluate(make_schedule_tuner(name, best_pair), split, count, config.seed, it)
-        for name, runs in models.items():
-            results[name] = [evaluate(PolicyTuner.load(run, name), split, count, config.seed, it) for run in runs]
+        for name, tuners in policies.items():
+            results[name] = [evaluate(tuner, split, count, config.seed, it) for tuner in tuners]
         for name, result in results.items():
             learned = name.startswith("rl-")
             episodes = [e for eps in result for e in eps] if learned else result
@@ -184,11 +220,16 @@ def run_benchmark(config: BenchmarkConfig, log: Any = None, out: Path | None = N
             "_curves": curves, "_schedules": schedules}
 
 
+def _finite(value: Any) -> bool:
+    """A number that is not NaN or infinite (strict JSON writes those as null)."""
+    return isinstance(value, (int, float)) and math.isfinite(value)
+
+
 def _fmt(metric: dict[str, Any]) -> str:
-    if not isinstance(metric, dict) or not math.isfinite(metric.get("mean", math.nan)):
+    if not isinstance(metric, dict) or not _finite(metric.get("mean")):
         return "–"
     lo, hi = metric["ci95"]
-    if math.isfinite(lo):
+    if _finite(lo) and _finite(hi):
         return f"{metric['mean']:.3f} [{lo:.3f}, {hi:.3f}]"
     return f"{metric['mean']:.3f}"
 

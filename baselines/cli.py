@@ -1,19 +1,29 @@
 """The `odv-ilc` command line (also `python -m baselines`).
 
-Subcommands print a human summary, or with `--json` one JSON document on stdout; progress and
-logs go to stderr. Files are written atomically under `--out`.
+Subcommands print a human summary, or with `--json` one JSON document on stdout (strict JSON:
+NaN and infinities are null); progress and logs go to stderr. Files are written atomically under
+`--out`. A user error (a bad path or file, a bad value, an output folder that cannot be written)
+prints one line naming what and where and exits with status 2 (`--debug` shows the traceback
+instead); Ctrl-C exits with 130.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import sys
+import warnings
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
+
+from .io import check_writable, dumps, remove_stale_temp_files
 
 Handler = Callable[[argparse.Namespace], int]
+USER_ERRORS = (OSError, ValueError)
+"""What a user's input can cause: missing, unreadable or unwritable files (OSError) and bad values or
+file contents (ValueError: the project's own errors, JSON, Z-commands, policy files)."""
+TRUST_PICKLE_HELP = ("also load stable-baselines3's pickle-based files (model.zip, vecnormalize.pkl): loading "
+                     "them runs any code they hold, so only for files you trust")
 
 
 def _log(message: str) -> None:
@@ -22,21 +32,42 @@ def _log(message: str) -> None:
 
 def _emit(args: argparse.Namespace, document: dict, summary: str) -> None:
     if args.json:
-        print(json.dumps(document))
+        print(dumps(document))
     else:
         print(summary)
+
+
+def _prepare_out(out: str | Path) -> Path:
+    """The output folder, checked to be writable now (not after hours of work), with the temporary
+    files of an interrupted earlier write removed."""
+    folder = check_writable(out)
+    remove_stale_temp_files(folder)
+    return folder
+
+
+def _warn_trust(args: argparse.Namespace) -> None:
+    if getattr(args, "trust_pickle", False):
+        _log(f"odv-ilc {args.command}: warning: --trust-pickle: pickle-based model files will be loaded, and any "
+             "code in them runs; use it only for files you trust")
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from . import reproduce
 
+    out = _prepare_out(args.out)
     _log(f"reproduce: Z-path, paper settings, {args.iterations} iterations; long run {args.long_iterations} "
          f"iterations (seed {args.seed})")
     result = reproduce.reproduce(seed=args.seed, iterations=args.iterations, long_iterations=args.long_iterations)
-    document = reproduce.write_outputs(result, Path(args.out))
+    document = reproduce.write_outputs(result, out)
     _log(f"reproduce: wrote {args.out}/reproduce.json, reproduce.md and {len(document['figures'])} figures")
     _emit(args, document, reproduce.markdown_table(document) + "\n" + reproduce.long_run_table(document))
     return 0
+
+
+TRAIN_SETTINGS = {"algo": "algo", "env": "env_id", "total_timesteps": "total_timesteps", "seed": "seed",
+                  "n_envs": "n_envs", "hyperparams": "hyperparams_file", "eval_freq": "eval_freq",
+                  "eval_episodes": "n_eval_episodes", "checkpoint_freq": "checkpoint_freq", "vec_env": "vec_env"}
+"""train's options and the TrainConfig fields they set (left out: the default, or the run's own)."""
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -44,31 +75,35 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     for variable in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(variable, "1")  # before numpy loads: the envs are the parallelism
-    from .train import TrainConfig, train
+    from .train import TrainConfig, read_run_config, resume_config, train
 
-    config = TrainConfig(algo=args.algo, env_id=args.env, total_timesteps=args.total_timesteps, seed=args.seed,
-                         n_envs=args.n_envs, out=args.out, hyperparams_file=args.hyperparams,
-                         eval_freq=args.eval_freq, n_eval_episodes=args.eval_episodes,
-                         checkpoint_freq=args.checkpoint_freq, vec_env=args.vec_env)
-    _log(f"train: {args.algo} on {args.env}, seed {args.seed} -> {args.out}" + (" (resume)" if args.resume else ""))
+    given = {field: getattr(args, option) for option, field in TRAIN_SETTINGS.items()}
+    if args.resume and read_run_config(args.out) is not None:
+        config = resume_config(args.out, **given)  # the run's own algo and hyperparameters
+    else:
+        config = TrainConfig(out=args.out, **{k: v for k, v in given.items() if v is not None and k != "algo"},
+                             algo=args.algo or "ppo")
+    _log(f"train: {config.algo} on {config.env_id}, seed {config.seed} -> {args.out}"
+         + (" (resume)" if args.resume else " (overwrite)" if args.overwrite else ""))
     try:
         with contextlib.redirect_stdout(sys.stderr):  # the progress bar and sb3's logs; stdout is the result's
-            summary = train(config, resume=args.resume, progress_bar=not args.no_progress)
+            summary = train(config, resume=args.resume, overwrite=args.overwrite, progress_bar=not args.no_progress)
     except KeyboardInterrupt:
         return 130
     _emit(args, summary, f"trained {summary['num_timesteps']} steps in {summary['wall_time_s']:.1f} s "
-                         f"({summary['steps_per_s'] or 0:.0f} steps/s); model {summary['model']}")
+                         f"({summary['steps_per_s'] or 0:.0f} steps/s); policy {summary['model']}")
     return 0
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from . import evaluate, tuners
 
+    _warn_trust(args)
     best = None
     if args.tuner == "best-constant":
         best_result = evaluate.best_constant(cache=args.best_constant_cache)
         best = (best_result["best"]["gamma"], best_result["best"]["t_l"])
-    tuner = tuners.make_tuner(args.tuner, best)
+    tuner = tuners.make_tuner(args.tuner, best, trust_pickle=args.trust_pickle)
     _log(f"evaluate: {tuner.name} on {args.split}, {args.episodes} episodes, seed {args.seed}")
     episodes = evaluate.evaluate(tuner, args.split, args.episodes, args.seed, args.iterations)
     summary = evaluate.summarise(episodes, args.iterations)
@@ -86,20 +121,34 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 def cmd_benchmark(args: argparse.Namespace) -> int:
     from . import benchmark
 
+    _warn_trust(args)
+    if args.rules_only and (args.policies is not None or args.max_seeds is not None):
+        raise ValueError("--rules-only benchmarks the rule-based tuners alone: it takes no --policies or --max-seeds")
     make = benchmark.BenchmarkConfig.quick if args.quick else benchmark.BenchmarkConfig
     overrides = {k: v for k, v in {"test_scenarios": args.scenarios, "paper_episodes": args.paper_episodes,
                                    "seed": args.seed, "policies": args.policies and Path(args.policies),
                                    "max_seeds": args.max_seeds}.items() if v is not None}
-    config = make(**overrides)
-    document = benchmark.write_outputs(benchmark.run_benchmark(config, log=_log, out=Path(args.out)), Path(args.out))
+    config = make(**overrides, rules_only=args.rules_only, trust_pickle=args.trust_pickle)
+    benchmark.learned_models(config)  # a missing policies folder is an error now, not after the rules ran
+    out = _prepare_out(args.out)
+    document = benchmark.write_outputs(benchmark.run_benchmark(config, log=_log, out=out), out)
     _log(f"benchmark: wrote {args.out}/benchmark.json, .md, .csv and {len(document['figures'])} figures")
     _emit(args, document, benchmark.markdown(document))
     return 0
 
 
-def cmd_sweep(args: argparse.Namespace) -> int:
-    import contextlib
+def cmd_convert(args: argparse.Namespace) -> int:
+    from . import policy_io
 
+    _warn_trust(args)
+    out = Path(args.out) if args.out else Path(args.run)
+    report = policy_io.convert_sb3_run(args.run, out, trust_pickle=args.trust_pickle, log=_log)
+    _emit(args, report, f"converted {args.run} -> {out} ({report['algo']}; identical actions on "
+                        f"{report['observations_checked']} observations)")
+    return 0
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
     from . import sweep
 
     try:
@@ -113,6 +162,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         _log(f"sweep: {exc}")
         return 2
     out = Path(args.out or Path("results/sweep") / config.name)
+    _prepare_out(out)
     where = f"the Ray cluster at {args.address}" if args.address else "a local Ray"
     _log(f"sweep: {config.kind} {config.name!r} on {where} -> {out}" + (" (resume)" if args.resume else ""))
     try:
@@ -134,80 +184,143 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
-def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+def _whole_number(text: str, low: int, hint: str = "") -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= {low}, got {text!r}") from None
+    if value < low:
+        raise argparse.ArgumentTypeError(f"must be >= {low}, got {value}{hint}")
     return value
+
+
+def _count(text: str) -> int:
+    """A count of things or steps: zero of them would give no result (or divide by zero)."""
+    return _whole_number(text, 1)
+
+
+def _seed(text: str) -> int:
+    """A seed: numpy's generators and Gymnasium's reset take non-negative ones."""
+    return _whole_number(text, 0)
+
+
+def _model_count(text: str) -> int:
+    return _whole_number(text, 1, " (for the rule-based tuners alone use --rules-only)")
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="odv-ilc", description=__doc__.splitlines()[0])
+    parser.add_argument("--debug", action="store_true", help="show the full traceback of an error")
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                        help="show the full traceback of an error")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("reproduce", help="the paper's Table 1 and figures on the default vehicle")
-    p.add_argument("--seed", type=int, default=0, help="sensor-noise seed (pass i uses (seed, i))")
-    p.add_argument("--iterations", type=_positive_int, default=5, help="ILC iterations after the first run")
-    p.add_argument("--long-iterations", type=_positive_int, default=50, help="iterations of the long run")
+    def add(name: str, **kwargs: Any) -> argparse.ArgumentParser:
+        return sub.add_parser(name, parents=[common], **kwargs)
+
+    p = add("reproduce", help="the paper's Table 1 and figures on the default vehicle")
+    p.add_argument("--seed", type=_seed, default=0, help="sensor-noise seed (pass i uses (seed, i))")
+    p.add_argument("--iterations", type=_count, default=5, help="ILC iterations after the first run")
+    p.add_argument("--long-iterations", type=_count, default=50, help="iterations of the long run")
     p.add_argument("--out", default="results/reproduce", help="folder for the JSON, Markdown and figures")
     p.add_argument("--json", action="store_true", help="print the result as one JSON document")
     p.set_defaults(handler=cmd_reproduce)
 
-    p = sub.add_parser("train", help="train a learned tuner with stable-baselines3")
-    p.add_argument("--algo", default="ppo", help="ppo, sac, a2c, td3, ddpg (and sb3-contrib's if installed)")
-    p.add_argument("--env", default="ODV-ZPathILC-v0", help="Gymnasium id")
-    p.add_argument("--total-timesteps", type=_positive_int, default=None, help="default: the YAML's n_timesteps")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--n-envs", type=_positive_int, default=None, help="default: the YAML's n_envs")
-    p.add_argument("--out", default="runs/ppo", help="run folder")
-    p.add_argument("--resume", action="store_true", help="continue from the run folder's last checkpoint")
+    p = add("train", help="train a learned tuner with stable-baselines3")
+    p.add_argument("--algo", default=None, help="ppo (default), sac, a2c, td3, ddpg (and sb3-contrib's if installed)")
+    p.add_argument("--env", default=None, help="Gymnasium id (default ODV-ZPathILC-v0)")
+    p.add_argument("--total-timesteps", type=_count, default=None, help="default: the YAML's n_timesteps")
+    p.add_argument("--seed", type=_seed, default=None, help="default 0")
+    p.add_argument("--n-envs", type=_count, default=None, help="default: the YAML's n_envs")
+    p.add_argument("--out", default="runs/ppo", help="run folder (a new or empty one, unless --resume/--overwrite)")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--resume", action="store_true",
+                      help="continue the run in --out from its newest checkpoint, with its config.json's algo and "
+                           "hyperparameters (an empty or missing --out starts afresh)")
+    mode.add_argument("--overwrite", action="store_true", help="replace the run in --out")
     p.add_argument("--hyperparams", default=None, help="zoo-format YAML (default baselines/hyperparams/<algo>.yml)")
-    p.add_argument("--eval-freq", type=_positive_int, default=2000, help="evaluate on `test` every N steps")
-    p.add_argument("--eval-episodes", type=_positive_int, default=10)
-    p.add_argument("--checkpoint-freq", type=_positive_int, default=2000, help="checkpoint every N steps")
-    p.add_argument("--vec-env", choices=("subproc", "dummy"), default="subproc")
+    p.add_argument("--eval-freq", type=_count, default=None, help="evaluate on `test` every N steps (default 2000)")
+    p.add_argument("--eval-episodes", type=_count, default=None, help="episodes per evaluation (default 10)")
+    p.add_argument("--checkpoint-freq", type=_count, default=None, help="checkpoint every N steps (default 2000)")
+    p.add_argument("--vec-env", choices=("subproc", "dummy"), default=None, help="default subproc")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true")
     p.set_defaults(handler=cmd_train)
 
-    p = sub.add_parser("evaluate", help="evaluate one tuner on a split")
+    p = add("evaluate", help="evaluate one tuner on a split")
     p.add_argument("--tuner", required=True,
-                   help="paper, adaptive, design, p-type, constant:GAMMA,T_L, best-constant, or a model path")
+                   help="paper, adaptive, design, p-type, constant:GAMMA,T_L, best-constant, or a policy folder")
     p.add_argument("--split", default="test", choices=("paper", "train", "test"))
-    p.add_argument("--episodes", type=_positive_int, default=20)
-    p.add_argument("--seed", type=int, default=1000, help="episode e uses reset(seed=seed + e)")
-    p.add_argument("--iterations", type=_positive_int, default=10, help="K, updates per episode")
+    p.add_argument("--episodes", type=_count, default=20)
+    p.add_argument("--seed", type=_seed, default=1000, help="episode e uses reset(seed=seed + e)")
+    p.add_argument("--iterations", type=_count, default=10, help="K, updates per episode")
     p.add_argument("--best-constant-cache", default=None, help="JSON of a previous grid search")
+    p.add_argument("--trust-pickle", action="store_true", help=TRUST_PICKLE_HELP)
     p.add_argument("--json", action="store_true")
     p.set_defaults(handler=cmd_evaluate)
 
-    p = sub.add_parser("benchmark", help="rule-based against learned tuning, with 95 %% intervals")
+    p = add("benchmark", help="rule-based against learned tuning, with 95 %% intervals")
     p.add_argument("--quick", action="store_true", help="5 test scenarios, 2 paper episodes, 2 seeds per algo")
-    p.add_argument("--scenarios", type=_positive_int, default=None, help="test scenarios (default 20)")
-    p.add_argument("--paper-episodes", type=_positive_int, default=None, help="paper-split episodes (default 5)")
-    p.add_argument("--max-seeds", type=_positive_int, default=None, help="models per algo (default all)")
-    p.add_argument("--seed", type=int, default=None, help="noise seed base (default 1000)")
+    p.add_argument("--scenarios", type=_count, default=None, help="test scenarios (default 20)")
+    p.add_argument("--paper-episodes", type=_count, default=None, help="paper-split episodes (default 5)")
+    p.add_argument("--max-seeds", type=_model_count, default=None, help="models per algo (default all)")
+    p.add_argument("--seed", type=_seed, default=None, help="noise seed base (default 1000)")
     p.add_argument("--policies", default=None, help="folder of <algo>/seed<k>/ runs (default: the shipped ones)")
+    p.add_argument("--rules-only", action="store_true", help="the rule-based tuners alone, no learned ones")
+    p.add_argument("--trust-pickle", action="store_true", help=TRUST_PICKLE_HELP)
     p.add_argument("--out", default="results/benchmark")
     p.add_argument("--json", action="store_true")
     p.set_defaults(handler=cmd_benchmark)
 
-    p = sub.add_parser("sweep", help="the benchmark matrix or a hyperparameter search as Ray Tune trials")
+    p = add("convert", help="convert a stable-baselines3 run (model.zip, vecnormalize.pkl) to the safe format")
+    p.add_argument("run", help="run folder with model.zip, vecnormalize.pkl and config.json (or a model .zip)")
+    p.add_argument("--out", default=None, help="folder for policy.json, policy.pt, vecnormalize.json (default: the run's)")
+    p.add_argument("--trust-pickle", action="store_true",
+                   help="required: converting reads the pickles, which runs any code they hold")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(handler=cmd_convert)
+
+    p = add("sweep", help="the benchmark matrix or a hyperparameter search as Ray Tune trials")
     p.add_argument("config", help="sweep YAML, or a shipped one by name: matrix, ppo_search, tiny")
     p.add_argument("--out", default=None, help="results and Tune experiment (default results/sweep/<name>)")
     p.add_argument("--address", default=None, help="join this Ray cluster ('auto', or the head's host:port); "
                                                    "default: start a local Ray")
-    p.add_argument("--num-cpus", type=_positive_int, default=None, help="CPUs of the local Ray (default all)")
+    p.add_argument("--num-cpus", type=_count, default=None, help="CPUs of the local Ray (default all)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted sweep in --out")
     p.add_argument("--json", action="store_true")
     p.set_defaults(handler=cmd_sweep)
     return parser
 
 
+def describe_error(exc: BaseException) -> str:
+    """One line naming what went wrong and where (the file, for an OSError)."""
+    if isinstance(exc, OSError):
+        text = exc.strerror or str(exc)
+        if exc.filename and str(exc.filename) not in text:
+            text = f"{text}: {exc.filename}"
+    else:
+        text = str(exc) or type(exc).__name__
+    return " ".join(text.split())
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     handler: Handler = args.handler
-    return handler(args)
+    with warnings.catch_warnings():
+        # Warnings (a trusted pickle being loaded, ...) as one line each, like the errors.
+        warnings.showwarning = lambda message, category, *rest, **kw: _log(f"odv-ilc {args.command}: warning: "
+                                                                           f"{message}")
+        try:
+            return handler(args)
+        except KeyboardInterrupt:
+            _log(f"odv-ilc {args.command}: interrupted")
+            return 130
+        except USER_ERRORS as exc:
+            if args.debug:
+                raise
+            _log(f"odv-ilc {args.command}: error: {describe_error(exc)}")
+            return 2
 
 
 if __name__ == "__main__":

@@ -24,7 +24,7 @@ import numpy as np
 import ilc
 import odv_env  # noqa: F401  (registers the environment ids)
 
-from .io import write_json
+from .io import read_json, write_json
 from .tuners import Tuner, make_schedule_tuner
 
 ENV_ID = "ODV-ZPathILC-v0"
@@ -132,10 +132,8 @@ def best_constant(episodes: int = 8, seed: int = 0, iterations: int = ITERATIONS
     grid = grid or BEST_CONSTANT_GRID
     key = {"grid": {k: list(v) for k, v in grid.items()}, "episodes": episodes, "seed": seed, "iterations": iterations}
     if cache is not None and Path(cache).exists():
-        import json
-
-        cached = json.loads(Path(cache).read_text())
-        if cached.get("key") == key:
+        cached = read_json(cache, "best-constant cache")
+        if isinstance(cached, dict) and cached.get("key") == key:
             if write_to is not None:
                 write_json(write_to, cached)
             return cached

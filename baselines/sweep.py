@@ -63,7 +63,7 @@ DOMAINS = ("uniform", "loguniform", "choice", "randint", "lograndint")
 SEARCH_METRIC, SEARCH_MODE = "auc", "min"
 THREAD_VARIABLES = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
                     "NUMBA_NUM_THREADS": "1"}
-LOCAL_ONLY_KEYS = ("num_cpus", "resources")
+LOCAL_ONLY_KEYS = ("num_cpus", "resources", "max_failures")
 """Settings a resumed sweep may change (they describe the machines, not the experiment)."""
 
 
@@ -134,6 +134,9 @@ class SweepConfig:
     num_cpus: int | None = None
     """CPUs of the local Ray instance (default: all of this machine's); ignored with an address."""
     max_concurrent_trials: int | None = None
+    max_failures: int = 2
+    """Times Tune reruns a trial that failed (a lost node, a killed worker) before it counts as an
+    error; a rerun training trial continues from its run's newest checkpoint."""
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], name: str | None = None) -> "SweepConfig":
@@ -174,6 +177,8 @@ class SweepConfig:
                             ("num_cpus", self.num_cpus), ("max_concurrent_trials", self.max_concurrent_trials)):
             if value is not None and (not isinstance(value, int) or value < 1):
                 raise SweepError(f"{what} must be an int >= 1 or absent, got {value!r}")
+        if isinstance(self.max_failures, bool) or not isinstance(self.max_failures, int) or self.max_failures < 0:
+            raise SweepError(f"max_failures must be an int >= 0, got {self.max_failures!r}")
         if not self.resources or any(not isinstance(v, (int, float)) or v < 0 for v in self.resources.values()):
             raise SweepError(f"resources must map resource names to amounts >= 0, got {self.resources}")
         if self.kind == "matrix":
@@ -265,15 +270,16 @@ def _rule_episodes(name: str, split: str, count: int, ev: Evaluation,
 
 def _live_tuner(model: Any, name: str, env_kwargs: dict[str, Any]) -> Any:
     """The policy being trained as a tuner (its current VecNormalize statistics, frozen while it plays)."""
-    import pickle
-
+    from . import policy_io
     from .tuners import PolicyTuner
 
     venv = model.get_vec_normalize_env()
     if venv is None or not venv.norm_obs:
         return PolicyTuner(name, model, env_kwargs=env_kwargs)
-    normalizer = pickle.loads(pickle.dumps(venv))  # VecNormalize pickles its statistics without its envs
-    normalizer.training = False
+    # A copy of the statistics as the saved policy will hold them, so that the live evaluation and
+    # the final one (of the saved policy) normalise alike.
+    normalizer = policy_io.frozen_normalizer(policy_io.normalizer_state(venv), model.observation_space,
+                                             model.action_space)
     return PolicyTuner(name, model, normalizer, env_kwargs)
 
 
@@ -303,7 +309,7 @@ def _report_callback(every: int, evaluate_model: Callable[[Any], dict[str, float
 def _train_cell(cell: dict[str, Any], config: SweepConfig, folder: Path, report: Callable[[dict[str, Any]], None]
                 ) -> dict[str, Any]:
     """Train one trial's model into `folder`, reporting periodic evaluations; returns train's summary."""
-    from .train import TrainConfig, latest_checkpoint, load_hyperparams, train
+    from .train import TrainConfig, load_hyperparams, train
 
     if config.kind == "matrix":
         overrides = config.hyperparams.get(cell["algo"], {})
@@ -323,9 +329,10 @@ def _train_cell(cell: dict[str, Any], config: SweepConfig, folder: Path, report:
         tuner = _live_tuner(model, cell["tuner"], env_kwargs)
         return _metrics(evaluate(tuner, ev.split, ev.episodes, ev.seed, ev.iterations), ev.iterations)
 
-    # A trial that Tune restarts after an interruption continues from its run's last checkpoint
-    # instead of training from scratch.
-    return train(train_config, resume=latest_checkpoint(folder) is not None, progress_bar=False,
+    # A trial that Tune restarts (after an interruption, or on another node after its own was lost)
+    # continues from its run's newest readable checkpoint instead of training from scratch; an
+    # empty folder, or a run without a checkpoint yet, starts afresh.
+    return train(train_config, resume=True, progress_bar=False,
                  callbacks=[_report_callback(ev.every, evaluate_model, report)])
 
 
@@ -409,7 +416,8 @@ def _new_tuner(config: SweepConfig, out: Path, trainable: Any, callbacks: Sequen
     from ray import tune
 
     base = {"sweep": config.to_dict(), "out": str(out)}
-    run_config = tune.RunConfig(storage_path=str(out), name="tune", callbacks=list(callbacks), verbose=1)
+    run_config = tune.RunConfig(storage_path=str(out), name="tune", callbacks=list(callbacks), verbose=1,
+                                failure_config=tune.FailureConfig(max_failures=config.max_failures))
     if config.kind == "matrix":
         best = None
         if "best-constant" in config.rules:

@@ -4,17 +4,23 @@ Hyperparameters live in rl-baselines3-zoo's YAML format (`baselines/hyperparams/
 by env id: `n_envs`, `n_timesteps`, `policy`, `normalize`, `policy_kwargs` as a Python expression
 string, everything else passed to the algorithm), so the zoo's own `train` can read the same files.
 
-A run folder holds:
+A run folder holds (every model file in the safe format of `baselines.policy_io`, none a pickle):
   config.json          the full configuration (seeds, hyperparameters, versions), written first
-  checkpoints/         model_<steps>.zip, vecnormalize_<steps>.pkl, replay_buffer_<steps>.pkl
-                       (off-policy) and latest.json naming the newest complete set
-  best_model.zip       best mean evaluation reward on the `test` split (+ best_vecnormalize.pkl)
-  model.zip            the final model, vecnormalize.pkl beside it
+  checkpoints/<steps>/ a complete training state every `checkpoint_freq` steps (policy, optimiser
+                       state, VecNormalize statistics, SAC's replay buffer); the two newest are kept
+  best/                the policy with the best mean evaluation reward on the `test` split
+                       (monitoring only)
+  policy.json, policy.pt, vecnormalize.json   the final policy
   eval.json            evaluation history; summary.json: steps, wall time, steps per second
   tb/                  TensorBoard logs
-Every file is written to a temporary name and moved into place, and latest.json is written last,
-so an interrupted run leaves the previous checkpoint intact; `resume=True` continues from it and
-loses only the steps since.
+
+What may happen to a folder: a fresh run goes only into a missing or empty folder; a folder that
+holds a run is continued with `resume=True` (from its newest readable checkpoint, with the
+algorithm and hyperparameters of its config.json; contradicting settings are refused) or replaced
+with `overwrite=True`; a folder that holds anything else is never written to. Every file is
+written to a temporary name and moved into place, a checkpoint folder is renamed into place whole,
+and temporary files left by an interrupted writer are removed at the next start, so an interrupted
+run loses only the steps since its last checkpoint.
 """
 
 from __future__ import annotations
@@ -23,9 +29,11 @@ import ast
 import json
 import os
 import platform
+import shutil
+import signal
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -33,7 +41,8 @@ import gymnasium as gym
 import numpy as np
 import yaml
 
-from .io import atomic_path, write_json
+from . import policy_io
+from .io import atomic_folder, read_json, remove_stale_temp_files, write_json
 
 HYPERPARAMS_DIR = Path(__file__).parent / "hyperparams"
 LEARNED_ACTION_RANGES = {"gamma_range": (0.0, 2.0 ** 0.5), "t_l_range": (0.1, 1.0)}
@@ -64,12 +73,16 @@ def algorithms() -> dict[str, type]:
 def load_hyperparams(algo: str, env_id: str, path: str | os.PathLike | None = None) -> dict[str, Any]:
     """The zoo-format entry for `env_id` in `<algo>.yml` (or the file given)."""
     file = Path(path) if path else HYPERPARAMS_DIR / f"{algo}.yml"
-    if not file.exists():
-        raise FileNotFoundError(f"no hyperparameter file {file} (expected zoo-format YAML keyed by env id)")
-    entries = yaml.safe_load(file.read_text()) or {}
+    if not file.is_file():
+        raise FileNotFoundError(2, f"no hyperparameter file {file} (expected zoo-format YAML keyed by env id)",
+                                str(file))
+    try:
+        entries = yaml.safe_load(file.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise ValueError(f"{file} is not valid YAML ({' '.join(str(exc).split())})") from None
     key = env_id.split(":")[-1]
-    if key not in entries:
-        raise KeyError(f"{file} has no entry for {key!r}; it has {sorted(entries)}")
+    if not isinstance(entries, dict) or not isinstance(entries.get(key), dict):
+        raise ValueError(f"{file} has no entry for {key!r}; it has {sorted(entries) if isinstance(entries, dict) else []}")
     return dict(entries[key])
 
 
@@ -140,6 +153,17 @@ def _algo_kwargs(hyperparams: dict[str, Any]) -> tuple[str, dict[str, Any], dict
     return policy, kwargs, (normalize or None) if normalize is not False else None
 
 
+def _leave_interrupts_to_the_parent(env: Any) -> Any:
+    """Run in each SubprocVecEnv worker as it makes its env: ignore SIGINT there.
+
+    Ctrl-C in a terminal signals the whole process group. A worker that dies of it closes its pipe
+    while the parent still talks to it (ConnectionResetError, BrokenPipeError), so the parent could
+    neither close its envs cleanly nor exit with 130; the parent alone handles the interrupt and
+    closes the workers itself."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    return env
+
+
 def make_vec_env(env_id: str, n_envs: int, seed: int, env_kwargs: dict[str, Any], vec_env: str = "dummy"):
     """Seeded vector env; subprocesses start with 'spawn' (safe with numba's and torch's threads)."""
     from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
@@ -155,55 +179,197 @@ def make_vec_env(env_id: str, n_envs: int, seed: int, env_kwargs: dict[str, Any]
         env_id = f"odv_env:{env_id}"  # subprocesses import the package (and so register the ids) themselves
     if vec_env == "subproc" and n_envs > 1:
         return sb3_make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs, vec_env_cls=SubprocVecEnv,
-                                vec_env_kwargs={"start_method": "spawn"})
+                                vec_env_kwargs={"start_method": "spawn"}, wrapper_class=_leave_interrupts_to_the_parent)
     return sb3_make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs, vec_env_cls=DummyVecEnv)
 
 
-# ---------------------------------------------------------------------------------------------- saving
+# ------------------------------------------------------------------------------------- run folders
 
 
-def _save_model(model: Any, path: Path) -> None:
-    with atomic_path(path) as tmp:
-        model.save(tmp)
-        # sb3 appends ".zip" when the name lacks it; the temporary name ends in .zip already.
+class RunFolderError(ValueError):
+    """A run folder that cannot be used as asked (it would lose data, or contradicts the run)."""
 
 
-def _save_pickle(save: Any, path: Path) -> None:
-    with atomic_path(path) as tmp:
-        save(str(tmp))
+IDENTITY_KEYS = ("algo", "env_id", "seed", "n_envs", "hyperparams", "env_kwargs", "eval_env_kwargs")
+"""What makes a run the run it is: resuming with other values would train something else."""
+FLAGS = {"algo": "--algo", "env_id": "--env", "seed": "--seed", "n_envs": "--n-envs", "hyperparams": "--hyperparams",
+         "hyperparams_file": "--hyperparams", "env_kwargs": "env_kwargs", "eval_env_kwargs": "eval_env_kwargs"}
+CHECKPOINTS = "checkpoints"
 
 
-def save_checkpoint(model: Any, folder: Path, keep: int = 2) -> dict[str, Any]:
-    """Write model, normalisation statistics and replay buffer for the current step; then latest.json."""
-    from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+def _plain(value: Any) -> Any:
+    """JSON-normalised (tuples as lists), to compare a config with the stored one."""
+    return json.loads(json.dumps(value))
 
-    folder.mkdir(parents=True, exist_ok=True)
-    steps = int(model.num_timesteps)
-    entry: dict[str, Any] = {"num_timesteps": steps, "model": f"model_{steps}.zip"}
-    _save_model(model, folder / entry["model"])
-    venv = model.get_vec_normalize_env()
-    if venv is not None:
-        entry["vecnormalize"] = f"vecnormalize_{steps}.pkl"
-        _save_pickle(venv.save, folder / entry["vecnormalize"])
-    if isinstance(model, OffPolicyAlgorithm):
-        entry["replay_buffer"] = f"replay_buffer_{steps}.pkl"
-        _save_pickle(model.save_replay_buffer, folder / entry["replay_buffer"])
-    write_json(folder / "latest.json", entry)
-    # Drop older sets beyond `keep` (latest.json already names the new one).
-    sets = sorted({int(p.stem.split("_")[-1]) for p in folder.glob("model_*.zip")})
-    for old in sets[:-keep]:
-        for pattern in (f"model_{old}.zip", f"vecnormalize_{old}.pkl", f"replay_buffer_{old}.pkl"):
-            (folder / pattern).unlink(missing_ok=True)
-    return entry
+
+def read_run_config(out: str | os.PathLike) -> dict[str, Any] | None:
+    """The config.json of the run in `out`, or None when `out` holds no run (no config.json, or
+    one that is not a run's)."""
+    path = Path(out) / "config.json"
+    if not path.is_file():
+        return None
+    try:
+        stored = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None
+    if not isinstance(stored, dict) or not {"algo", "env_id", "hyperparams"} <= set(stored):
+        return None
+    return stored
+
+
+def _describe_run(out: Path, stored: dict[str, Any]) -> str:
+    latest = latest_checkpoint(out)
+    steps = f", {latest['num_timesteps']} steps checkpointed" if latest else ", no checkpoint yet"
+    return f"a {stored['algo']} run (seed {stored.get('seed')}{steps})"
+
+
+def _clean_leftovers(out: Path) -> None:
+    removed = remove_stale_temp_files(out, recursive=True)
+    if removed:
+        print(f"train: removed {len(removed)} temporary file(s) left by an interrupted write in {out}",
+              file=sys.stderr)
+
+
+def prepare_run_folder(out: str | os.PathLike, resume: bool = False, overwrite: bool = False
+                       ) -> dict[str, Any] | None:
+    """Check what `out` holds against what was asked, before anything is written.
+
+    Returns the stored config when `resume` continues the run there, None when the run starts
+    afresh (in a missing or empty folder, or in a run folder that `overwrite` has just emptied).
+    Raises RunFolderError where going on would lose data: a fresh run into a run folder (without
+    `overwrite`), or any run into a folder that holds something else."""
+    out = Path(out)
+    if resume and overwrite:
+        raise RunFolderError("--resume continues a run and --overwrite replaces it: choose one")
+    if out.exists() and not out.is_dir():
+        raise RunFolderError(f"{out} is a file, not a run folder")
+    _clean_leftovers(out)
+    entries = sorted(out.iterdir()) if out.is_dir() else []
+    if not entries:
+        if resume:
+            print(f"train: nothing to resume in {out}; starting afresh", file=sys.stderr)
+        return None
+    stored = read_run_config(out)
+    if stored is None:
+        names = ", ".join(p.name for p in entries[:5]) + (", ..." if len(entries) > 5 else "")
+        raise RunFolderError(f"{out} is not empty and holds no training run ({names}); train into a new or empty "
+                             f"folder (nothing in {out} was changed)")
+    if resume:
+        return stored
+    if not overwrite:
+        raise RunFolderError(f"{out} holds {_describe_run(out, stored)}: --resume continues it, --overwrite "
+                             "replaces it")
+    print(f"train: --overwrite: removing {_describe_run(out, stored)} from {out}", file=sys.stderr)
+    for entry in entries:
+        if entry.is_dir() and not entry.is_symlink():
+            shutil.rmtree(entry)
+        else:
+            entry.unlink()
+    return None
+
+
+def check_same_run(config: "TrainConfig", stored: dict[str, Any], out: Path) -> None:
+    """Refuse to resume `stored` with a config that would train something else."""
+    for key in IDENTITY_KEYS:
+        if key in stored and _plain(getattr(config, key)) != _plain(stored[key]):
+            shown = "different values" if key in ("hyperparams", "env_kwargs", "eval_env_kwargs") else \
+                f"{getattr(config, key)!r}"
+            raise RunFolderError(f"{out} holds a run with {key} = {stored[key]!r}; resuming it with {FLAGS[key]} "
+                                 f"{shown} would train something else (resume reads the run's config.json: leave the "
+                                 "option out, or --overwrite to start afresh)")
+
+
+CHANGEABLE_ON_RESUME = ("total_timesteps", "vec_env", "eval_freq", "n_eval_episodes", "checkpoint_freq")
+"""Settings a resumed run may change: how long and how it runs, not what it trains."""
+
+
+def resume_config(out: str | os.PathLike, **given: Any) -> "TrainConfig":
+    """The config of the run in `out`, from its config.json, with the settings the user gave.
+
+    `given` holds only what the user set (None: not given). The settings in
+    CHANGEABLE_ON_RESUME replace the stored ones; any other that differs from the run's raises
+    RunFolderError (`hyperparams_file` is compared by the hyperparameters it holds)."""
+    out = Path(out)
+    stored = read_run_config(out)
+    if stored is None:
+        raise RunFolderError(f"nothing to resume in {out}: no run's config.json there")
+    names = {f.name for f in fields(TrainConfig)}
+    config = TrainConfig(**{k: v for k, v in stored.items() if k in names})
+    config.out = str(out)
+    for key, value in given.items():
+        if value is None or key == "out":
+            continue
+        if key in CHANGEABLE_ON_RESUME:
+            setattr(config, key, value)
+        elif key == "hyperparams_file":
+            wanted = load_hyperparams(stored["algo"], stored["env_id"], value)
+            if _plain(wanted) != _plain(stored["hyperparams"]):
+                raise RunFolderError(f"{out} holds a run trained with other hyperparameters than {value}'s; resume "
+                                     "reads them from the run's config.json: leave --hyperparams out")
+        elif key not in names:
+            raise TypeError(f"resume_config() got an unexpected setting {key!r}")
+        elif _plain(value) != _plain(stored.get(key)):
+            raise RunFolderError(f"{out} holds a run with {key} = {stored.get(key)!r}; {FLAGS.get(key, key)} {value!r} "
+                                 "contradicts it (resume reads the run's config.json: leave the option out, or "
+                                 "--overwrite to start afresh)")
+    return config
+
+
+# ---------------------------------------------------------------------------------------- checkpoints
+
+
+def checkpoint_folders(out: str | os.PathLike) -> list[Path]:
+    """The run's checkpoint folders, newest (most steps) first."""
+    folder = Path(out) / CHECKPOINTS
+    if not folder.is_dir():
+        return []
+    found = [p for p in folder.iterdir() if p.is_dir() and p.name.isdigit()]
+    return sorted(found, key=lambda p: int(p.name), reverse=True)
 
 
 def latest_checkpoint(out: str | os.PathLike) -> dict[str, Any] | None:
-    path = Path(out) / "checkpoints" / "latest.json"
-    return json.loads(path.read_text()) if path.exists() else None
+    """The newest checkpoint's training.json (with its `path`), or None when there is none."""
+    for folder in checkpoint_folders(out):
+        try:
+            document = json.loads((folder / policy_io.TRAINING_JSON).read_text())
+        except (OSError, ValueError):
+            continue
+        return {**document, "path": str(folder)}
+    return None
 
 
-def _callbacks(config: TrainConfig, out: Path, eval_env: Any) -> list[Any]:
+def save_checkpoint(model: Any, folder: Path, env_id: str, env_kwargs: dict[str, Any], keep: int = 2
+                    ) -> dict[str, Any]:
+    """Write the training state at the current step as `folder/<steps>/`, whole or not at all; then
+    keep it and the newest older one (steps beyond it belong to a run this one was resumed past)."""
+    steps = int(model.num_timesteps)
+    with atomic_folder(folder / str(steps)) as tmp:
+        document = policy_io.save_training_state(model, tmp, env_id, env_kwargs)
+    older = [p for p in checkpoint_folders(folder.parent) if int(p.name) < steps][:keep - 1]
+    for stale in checkpoint_folders(folder.parent):
+        if int(stale.name) != steps and stale not in older:
+            shutil.rmtree(stale, ignore_errors=True)
+    return {**document, "path": str(folder / str(steps))}
+
+
+def _close_quietly(venv: Any) -> None:
+    """Close a vector env; workers that are already gone (killed, interrupted) are not an error."""
+    try:
+        venv.close()
+    except (EOFError, OSError) as exc:
+        base = venv
+        while hasattr(base, "venv"):
+            base = base.venv
+        for process in getattr(base, "processes", []):
+            if process.is_alive():
+                process.terminate()
+        print(f"train: environment workers had already stopped ({type(exc).__name__})", file=sys.stderr)
+
+
+def _callbacks(config: TrainConfig, out: Path, eval_env: Any, start_steps: int) -> list[Any]:
     from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
+
+    env_kwargs = config.env_kwargs
 
     class Checkpoint(BaseCallback):
         """Atomic checkpoints every `checkpoint_freq` environment steps."""
@@ -217,18 +383,16 @@ def _callbacks(config: TrainConfig, out: Path, eval_env: Any) -> list[Any]:
 
         def _on_step(self) -> bool:
             if self.model.num_timesteps >= self.next_at:
-                save_checkpoint(self.model, out / "checkpoints")
+                save_checkpoint(self.model, out / CHECKPOINTS, config.env_id, env_kwargs)
                 self.next_at += config.checkpoint_freq
             return True
 
     class SaveBest(BaseCallback):
-        """On a new best evaluation: save the model and its statistics, atomically."""
+        """On a new best evaluation: save the policy and its statistics, as one folder."""
 
         def _on_step(self) -> bool:
-            _save_model(self.model, out / "best_model.zip")
-            venv = self.model.get_vec_normalize_env()
-            if venv is not None:
-                _save_pickle(venv.save, out / "best_vecnormalize.pkl")
+            with atomic_folder(out / "best") as tmp:
+                policy_io.save_policy(self.model, tmp, config.env_id, env_kwargs)
             return True
 
     class EvalLog(BaseCallback):
@@ -237,7 +401,9 @@ def _callbacks(config: TrainConfig, out: Path, eval_env: Any) -> list[Any]:
         def __init__(self) -> None:
             super().__init__()
             path = out / "eval.json"
-            self.history = json.loads(path.read_text()) if path.exists() else []
+            history = read_json(path, "evaluation history") if path.exists() else []
+            # A run resumed from an older checkpoint evaluates those steps again.
+            self.history = [h for h in history if isinstance(h, dict) and h.get("num_timesteps", 0) <= start_steps]
 
         def _on_step(self) -> bool:
             parent = self.parent
@@ -262,12 +428,36 @@ def _versions() -> dict[str, str]:
             "stable_baselines3": stable_baselines3.__version__, "torch": torch.__version__}
 
 
-def train(config: TrainConfig, resume: bool = False, progress_bar: bool = True,
-          callbacks: Sequence[Any] = ()) -> dict[str, Any]:
+def _restore(out: Path, build: Any) -> tuple[Any, Path]:
+    """The model of the newest readable checkpoint, and its folder; an unreadable newer one is
+    reported and skipped. `build(normalizer_state)` makes a fresh model to restore into."""
+    folders = checkpoint_folders(out)
+    problems = []
+    for folder in folders:
+        try:
+            state = policy_io.read_training_state(folder)
+            model = build(state["normalizer"])
+            policy_io.restore_training_state(model, state)
+        except (policy_io.PolicyFormatError, ValueError) as exc:
+            problems.append(f"{folder}: {exc}")
+            print(f"train: checkpoint {folder} is unreadable ({exc}); trying the one before it", file=sys.stderr)
+            continue
+        if problems:
+            print(f"train: resuming from the older checkpoint {folder} (step {model.num_timesteps}); "
+                  f"{len(problems)} newer one(s) could not be read", file=sys.stderr)
+        return model, folder
+    raise RunFolderError(f"no readable checkpoint in {out / CHECKPOINTS} ({'; '.join(problems)}); --overwrite "
+                         "starts the run afresh")
+
+
+def train(config: TrainConfig, resume: bool = False, progress_bar: bool = True, callbacks: Sequence[Any] = (),
+          overwrite: bool = False) -> dict[str, Any]:
     """Train (or resume) one run; returns the summary written to summary.json.
 
-    `callbacks`: extra stable-baselines3 callbacks, run after the checkpoint and evaluation ones
-    (a Ray Tune trial reports its evaluations through one, see `baselines.sweep`).
+    `resume`: continue the run in `config.out` (see the module docstring; a missing or empty folder
+    starts afresh); `overwrite`: replace the run there. `callbacks`: extra stable-baselines3
+    callbacks, run after the checkpoint and evaluation ones (a Ray Tune trial reports its
+    evaluations through one, see `baselines.sweep`).
     """
     from stable_baselines3.common.utils import set_random_seed
     from stable_baselines3.common.vec_env import VecNormalize
@@ -277,58 +467,60 @@ def train(config: TrainConfig, resume: bool = False, progress_bar: bool = True,
     config.resolve()
     torch.set_num_threads(1)  # tiny networks: more threads only contend with the simulator's
     out = Path(config.out)
+    stored = prepare_run_folder(out, resume=resume, overwrite=overwrite)
+    if stored is not None:
+        check_same_run(config, stored, out)
+    restoring = stored is not None and bool(checkpoint_folders(out))
+    if stored is not None and not restoring:
+        print(f"train: {out} holds a run with no checkpoint yet; starting it afresh", file=sys.stderr)
     out.mkdir(parents=True, exist_ok=True)
+    write_json(out / "config.json", {**asdict(config), "versions": _versions()})
     algo_cls = algorithms()[config.algo]
     policy, algo_kwargs, normalize = _algo_kwargs(config.hyperparams)
-    checkpoint = latest_checkpoint(out) if resume else None
-    if resume and checkpoint is None:
-        print(f"train: nothing to resume in {out}; starting afresh", file=sys.stderr)
-    if checkpoint is None:
-        write_json(out / "config.json", {**asdict(config), "versions": _versions()})
 
     set_random_seed(config.seed)
-    venv = make_vec_env(config.env_id, config.n_envs, config.seed, config.env_kwargs, config.vec_env)
-    eval_env = make_vec_env(config.env_id, 1, config.seed + 10_000, config.eval_env_kwargs, "dummy")
-    if normalize is not None:
-        eval_env = VecNormalize(eval_env, training=False, norm_reward=False,
-                                **{k: v for k, v in normalize.items() if k != "norm_reward"})
-    if checkpoint is not None:
-        folder = out / "checkpoints"
-        if "vecnormalize" in checkpoint:
-            venv = VecNormalize.load(str(folder / checkpoint["vecnormalize"]), venv)
-        model = algo_cls.load(folder / checkpoint["model"], env=venv, tensorboard_log=str(out / "tb"))
-        if "replay_buffer" in checkpoint:
-            model.load_replay_buffer(folder / checkpoint["replay_buffer"])
-        print(f"train: resuming {out} from step {model.num_timesteps}", file=sys.stderr)
-    else:
-        if normalize is not None:
-            venv = VecNormalize(venv, **normalize)
-        model = algo_cls(policy, venv, seed=config.seed, tensorboard_log=str(out / "tb"), verbose=0, **algo_kwargs)
-
-    remaining = max(config.total_timesteps - model.num_timesteps, 0)
-    start_steps, start = model.num_timesteps, time.perf_counter()
+    raw_venv = make_vec_env(config.env_id, config.n_envs, config.seed, config.env_kwargs, config.vec_env)
+    eval_env = None
     try:
-        if remaining > 0:
-            model.learn(remaining, callback=_callbacks(config, out, eval_env) + list(callbacks),
-                        progress_bar=progress_bar,
-                        reset_num_timesteps=checkpoint is None, tb_log_name=config.algo)
-    except KeyboardInterrupt:
-        save_checkpoint(model, out / "checkpoints")
-        print(f"train: interrupted at step {model.num_timesteps}; checkpoint saved, --resume continues",
-              file=sys.stderr)
-        raise
+        eval_env = make_vec_env(config.env_id, 1, config.seed + 10_000, config.eval_env_kwargs, "dummy")
+        if normalize is not None:
+            eval_env = VecNormalize(eval_env, training=False, norm_reward=False,
+                                    **{k: v for k, v in normalize.items() if k != "norm_reward"})
+
+        def build(normalizer_state: dict[str, Any] | None) -> Any:
+            venv = raw_venv
+            if normalize is not None:
+                venv = (policy_io.wrap_with_normalizer(raw_venv, normalizer_state) if normalizer_state is not None
+                        else VecNormalize(raw_venv, **normalize))
+            return algo_cls(policy, venv, seed=config.seed, tensorboard_log=str(out / "tb"), verbose=0, **algo_kwargs)
+
+        if restoring:
+            model, folder = _restore(out, build)
+            print(f"train: resuming {out} from step {model.num_timesteps} ({folder.name})", file=sys.stderr)
+        else:
+            model = build(None)
+        remaining = max(config.total_timesteps - model.num_timesteps, 0)
+        start_steps, start = model.num_timesteps, time.perf_counter()
+        try:
+            if remaining > 0:
+                model.learn(remaining, callback=_callbacks(config, out, eval_env, start_steps) + list(callbacks),
+                            progress_bar=progress_bar, reset_num_timesteps=not restoring, tb_log_name=config.algo)
+        except KeyboardInterrupt:
+            save_checkpoint(model, out / CHECKPOINTS, config.env_id, config.env_kwargs)
+            print(f"train: interrupted at step {model.num_timesteps}; checkpoint saved, --resume continues",
+                  file=sys.stderr)
+            raise
     finally:
-        venv.close()
-        eval_env.close()
+        _close_quietly(raw_venv)
+        if eval_env is not None:
+            _close_quietly(eval_env)
     elapsed = time.perf_counter() - start
-    _save_model(model, out / "model.zip")
-    if model.get_vec_normalize_env() is not None:
-        _save_pickle(model.get_vec_normalize_env().save, out / "vecnormalize.pkl")
-    save_checkpoint(model, out / "checkpoints")
+    policy_io.save_policy(model, out, config.env_id, config.env_kwargs)
+    save_checkpoint(model, out / CHECKPOINTS, config.env_id, config.env_kwargs)
     steps = model.num_timesteps - start_steps
     summary = {"algo": config.algo, "env_id": config.env_id, "seed": config.seed, "num_timesteps": int(model.num_timesteps),
                "steps_this_run": int(steps), "wall_time_s": elapsed,
-               "steps_per_s": steps / elapsed if elapsed > 0 else None, "resumed_from": start_steps if checkpoint else None,
-               "model": str(out / "model.zip")}
+               "steps_per_s": steps / elapsed if elapsed > 0 else None, "resumed_from": start_steps if restoring else None,
+               "model": str(out / policy_io.POLICY_JSON)}
     write_json(out / "summary.json", summary)
     return summary

@@ -8,12 +8,14 @@ so that all of them meet the same scenarios, the same sensor noise and the same 
   action with `settings_to_action`. They run on a *wide* variant of the environment (per-axis
   settings, learned advance, T_L up to `RULE_T_L_MAX_S`) so that any rule's settings can be
   expressed; the passes are the same as in the default variant, only the action is richer;
-* learned tuners (`PolicyTuner`) are stable-baselines3 models, run on the environment variant they
-  were trained on (its kwargs are in the run's config.json), with their VecNormalize statistics.
+* learned tuners (`PolicyTuner`) are stable-baselines3 policies, run on the environment variant they
+  were trained on, with their VecNormalize statistics, loaded from the safe format of
+  `baselines.policy_io` (no code in the files can run); stable-baselines3's own pickle-based files
+  (model.zip, vecnormalize.pkl) only with `trust_pickle=True`.
 
 Tuner specs (`make_tuner`): `paper`, `adaptive`, `design`, `p-type`, `constant:GAMMA,T_L`,
 `best-constant` (looked up or grid-searched on `train`, see `baselines.evaluate.best_constant`),
-or the path of a trained model (a run folder or its model.zip).
+or the path of a trained policy (a run or policy folder; a stable-baselines3 .zip when trusted).
 """
 
 from __future__ import annotations
@@ -78,10 +80,11 @@ class ScheduleTuner:
 
 @dataclass
 class PolicyTuner:
-    """A trained stable-baselines3 model (with its VecNormalize statistics, if any)."""
+    """A trained stable-baselines3 policy (with its VecNormalize statistics, if any)."""
 
     name: str
     model: Any
+    """Anything with stable-baselines3's `predict(obs, deterministic=True)`: a policy or an algorithm."""
     normalizer: Any = None
     """The run's `VecNormalize` (its statistics, frozen), or None when it trained without one."""
     env_kwargs: dict[str, Any] = field(default_factory=dict)
@@ -97,31 +100,25 @@ class PolicyTuner:
         return np.clip(action, -1.0, 1.0)
 
     @classmethod
-    def load(cls, path: str | Path, name: str | None = None) -> "PolicyTuner":
-        """Load from a run folder (model.zip, vecnormalize.pkl, config.json) or a model .zip path."""
-        import pickle
-
-        from .train import algorithms
+    def load(cls, path: str | Path, name: str | None = None, trust_pickle: bool = False) -> "PolicyTuner":
+        """Load a policy folder (policy.json, policy.pt, vecnormalize.json: a run folder, its best/ or
+        one of its checkpoints) without running any code from it. A stable-baselines3 run (model.zip,
+        vecnormalize.pkl) or .zip loads only with `trust_pickle` (pickle runs whatever is in it)."""
+        from . import policy_io
 
         path = Path(path)
-        folder, model_file = (path, path / "model.zip") if path.is_dir() else (path.parent, path)
-        if not model_file.exists():
-            raise FileNotFoundError(f"no trained model at {model_file}")
-        config_file = folder / "config.json"
-        config = json.loads(config_file.read_text()) if config_file.exists() else {}
-        algo = config.get("algo")
-        algos = algorithms()
-        if algo not in algos:
-            raise ValueError(f"{config_file} does not name a known algorithm ({sorted(algos)}); got {algo!r}")
-        model = algos[algo].load(model_file, device="cpu")
-        stats_file = folder / ("best_vecnormalize.pkl" if model_file.name == "best_model.zip" else "vecnormalize.pkl")
-        normalizer = None
-        if stats_file.exists():
-            with stats_file.open("rb") as f:
-                normalizer = pickle.load(f)  # VecNormalize.load without an env to wrap
-            normalizer.training = False
-        env_kwargs = {k: v for k, v in config.get("env_kwargs", {}).items() if k not in ("split", "scenario")}
-        return cls(name or f"rl-{algo}", model, normalizer, env_kwargs)
+        if path.is_file() and path.name == policy_io.POLICY_JSON:
+            path = path.parent
+        if path.is_dir() and policy_io.is_policy_folder(path):
+            loaded = policy_io.load_policy(path)
+        elif path.is_dir() and policy_io.is_sb3_folder(path) or path.is_file() and path.suffix == ".zip":
+            loaded = policy_io.load_sb3_run(path, trust_pickle=trust_pickle)
+        elif path.is_dir():
+            raise FileNotFoundError(2, f"no trained policy in {path} (expected {policy_io.POLICY_JSON} and "
+                                       f"{policy_io.POLICY_WEIGHTS}, as `odv-ilc train` writes them)", str(path))
+        else:
+            raise FileNotFoundError(2, f"no trained policy at {path}", str(path))
+        return cls(name or f"rl-{loaded.algo}", loaded.policy, loaded.normalizer, dict(loaded.env_kwargs))
 
 
 def paper_rule() -> ilc.Schedule:
@@ -172,9 +169,14 @@ def _pair(spec: str) -> tuple[float, float]:
     return gamma, t_l
 
 
-def make_tuner(spec: str, best_constant: tuple[float, float] | None = None) -> Tuner:
-    """A tuner from its spec: a rule's name, `constant:GAMMA,T_L`, `best-constant`, or a model's path."""
+RULE_NAMES = ("paper", "adaptive", "design", "p-type", "best-constant")
+
+
+def make_tuner(spec: str, best_constant: tuple[float, float] | None = None, trust_pickle: bool = False) -> Tuner:
+    """A tuner from its spec: a rule's name, `constant:GAMMA,T_L`, `best-constant`, or a policy's path
+    (any other spec that exists, holds a path separator or ends in .zip or .json)."""
     path = Path(spec)
-    if spec.endswith(".zip") or path.is_dir():
-        return PolicyTuner.load(path)
+    is_rule = spec in RULE_NAMES or spec.startswith("constant:")
+    if not is_rule and (path.exists() or "/" in spec or "\\" in spec or path.suffix in (".zip", ".json")):
+        return PolicyTuner.load(path, trust_pickle=trust_pickle)
     return make_schedule_tuner(spec, best_constant)

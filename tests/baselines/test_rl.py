@@ -35,8 +35,10 @@ def trained(tmp_path_factory):
 def test_training_writes_model_statistics_config_and_checkpoints(trained):
     out, summary = trained
     assert summary["num_timesteps"] == 64
-    for name in ("model.zip", "vecnormalize.pkl", "config.json", "summary.json", "checkpoints/latest.json"):
+    for name in ("policy.json", "policy.pt", "vecnormalize.json", "config.json", "summary.json",
+                 "checkpoints/64/training.json", "checkpoints/64/policy.pt"):
         assert (out / name).exists(), name
+    assert not list(out.rglob("*.zip")) and not list(out.rglob("*.pkl"))  # nothing pickle-based
     config = json.loads((out / "config.json").read_text())
     assert config["seed"] == 0 and config["algo"] == "ppo" and config["hyperparams"]["n_steps"] == 32
     assert any((out / "tb").iterdir())
@@ -98,7 +100,7 @@ def test_sac_trains_and_saves_its_replay_buffer(tmp_path):
     out = tmp_path / "sac"
     train.train(_tiny_config(out, total=48, algo="sac"), progress_bar=False)
     latest = train.latest_checkpoint(out)
-    assert (out / "checkpoints" / latest["replay_buffer"]).exists()
+    assert latest["num_timesteps"] == 48 and (out / "checkpoints" / "48" / latest["replay_buffer"]).exists()
 
 
 def test_quick_benchmark_on_two_scenarios_has_every_row(tmp_path, trained, capsys):
@@ -159,4 +161,4 @@ def test_train_cli_prints_only_json_on_stdout(tmp_path, capsys):
                      "--eval-freq", "100000", "--out", str(tmp_path / "run"), "--json"])
     assert code == 0
     summary = json.loads(capsys.readouterr().out)  # the progress bar went to stderr
-    assert summary["num_timesteps"] >= 64 and (tmp_path / "run" / "model.zip").exists()
+    assert summary["num_timesteps"] >= 64 and (tmp_path / "run" / "policy.json").exists()

@@ -1,0 +1,603 @@
+"""Trained policies and training states on disk, in files that cannot run code when they are read.
+
+stable-baselines3's own format is not safe to load from an untrusted source: `Algorithm.load`
+unpickles the `:serialized:` fields of the zip's `data`, and `VecNormalize.load` is `pickle.load`,
+so a crafted model folder runs whatever its author wrote. Here a policy is a folder of
+
+  policy.json          what rebuilds the network: the algorithm, the policy's name in its
+                       `policy_aliases` (`MlpPolicy`), the constructor's arguments (numbers,
+                       lists, spaces as bounds, classes by name from torch.nn / torch.optim /
+                       stable-baselines3 only), the environment id and kwargs it was trained on
+  policy.pt            the policy's `state_dict`, read with `torch.load(weights_only=True)`:
+                       tensors and plain containers only, anything else is refused
+  vecnormalize.json    the `VecNormalize` statistics and settings (obs_rms and ret_rms mean,
+                       var, count; clip_obs, clip_reward, gamma, epsilon, norm_obs,
+                       norm_reward), when the policy was trained with one
+
+and a training state (a checkpoint that `baselines.train` resumes from) adds
+
+  training.json        step count, update and episode counters
+  training.pt          the optimisers' state_dicts and the algorithm's other tensors (SAC's
+                       entropy coefficient), again `weights_only`
+  replay_buffer.npz    an off-policy algorithm's replay buffer (its filled part), read with
+                       `numpy.load(allow_pickle=False)`
+
+stable-baselines3 zips and pickles from elsewhere load only through `load_sb3_run(...,
+trust_pickle=True)` (the command line's `--trust-pickle`), with a warning; `convert_sb3_run`
+turns such a run into this format once, and checks that the result acts exactly as the original.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from .io import atomic_path, dumps, read_json, write_json
+
+POLICY_FORMAT, TRAINING_FORMAT, NORMALIZER_FORMAT = "odv-ilc-policy", "odv-ilc-training-state", "odv-ilc-vecnormalize"
+VERSION = 1
+POLICY_JSON, POLICY_WEIGHTS, NORMALIZER_JSON = "policy.json", "policy.pt", "vecnormalize.json"
+TRAINING_JSON, TRAINING_WEIGHTS, REPLAY_BUFFER = "training.json", "training.pt", "replay_buffer.npz"
+SB3_MODEL, SB3_NORMALIZER = "model.zip", "vecnormalize.pkl"
+"""stable-baselines3's own files (pickle-based): loaded only when trusted."""
+CLASS_MODULES = ("torch.nn.", "torch.optim.", "stable_baselines3.", "sb3_contrib.")
+"""Where a class named in policy.json may come from (activation, optimiser, feature extractor)."""
+REPLAY_ARRAYS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+NOT_ENV_KWARGS = ("split", "scenario")
+"""Environment kwargs that choose where a policy is evaluated, not what it was trained on."""
+
+
+class PolicyFormatError(ValueError):
+    """A policy or checkpoint file that is missing, malformed, or not what it claims to be."""
+
+
+class UntrustedPickleError(PolicyFormatError):
+    """A pickle-based stable-baselines3 model that was not explicitly trusted."""
+
+
+def untrusted_message(path: Path) -> str:
+    return (f"{path} is a stable-baselines3 model ({SB3_MODEL} / {SB3_NORMALIZER}), stored with pickle, "
+            "which runs any code its author put in it when it is loaded; load it only if you trust where it "
+            "came from: pass --trust-pickle (Python: trust_pickle=True), or convert it once with "
+            "`odv-ilc convert --trust-pickle`")
+
+
+@dataclass
+class LoadedPolicy:
+    """A policy ready to act: the network (`predict(obs, deterministic=True)`), its frozen
+    VecNormalize (or None), and what it was trained on."""
+
+    algo: str
+    policy: Any
+    normalizer: Any = None
+    env_id: str = "ODV-ZPathILC-v0"
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    path: Path | None = None
+
+
+# ------------------------------------------------------------------------------- values as JSON
+
+
+def _encode(value: Any, where: str) -> Any:
+    """A constructor argument as JSON; tagged dicts ({"__tuple__": ...}) keep what JSON lacks."""
+    from gymnasium import spaces
+
+    if value is None or isinstance(value, (bool, str, int)):
+        return value
+    if isinstance(value, float):
+        return value if np.isfinite(value) else {"__float__": repr(value)}
+    if isinstance(value, (np.integer, np.floating, np.bool_)):
+        return _encode(value.item(), where)
+    if isinstance(value, tuple):
+        return {"__tuple__": [_encode(v, f"{where}[{i}]") for i, v in enumerate(value)]}
+    if isinstance(value, list):
+        return [_encode(v, f"{where}[{i}]") for i, v in enumerate(value)]
+    if isinstance(value, dict):
+        if not all(isinstance(k, str) and not k.startswith("__") for k in value):
+            raise ValueError(f"{where}: only dicts with plain string keys can be stored, got keys {list(value)}")
+        return {k: _encode(v, f"{where}.{k}") for k, v in value.items()}
+    if isinstance(value, spaces.Box):
+        return {"__box__": {"low": _encode_array(value.low), "high": _encode_array(value.high),
+                            "shape": list(value.shape), "dtype": str(value.dtype)}}
+    if isinstance(value, type):
+        name = f"{value.__module__}:{value.__qualname__}"
+        if not value.__module__.startswith(CLASS_MODULES) or not _resolve_class(name, where) is value:
+            raise ValueError(f"{where}: class {name} is not from {CLASS_MODULES}, so it cannot be stored safely")
+        return {"__class__": name}
+    raise ValueError(f"{where}: cannot store a {type(value).__name__} in {POLICY_JSON}")
+
+
+def _encode_array(array: np.ndarray) -> list:
+    return [v if np.isfinite(v) else repr(v) for v in np.asarray(array, dtype=np.float64).ravel().tolist()]
+
+
+def _decode(value: Any, where: str) -> Any:
+    from gymnasium import spaces
+
+    if isinstance(value, list):
+        return [_decode(v, f"{where}[{i}]") for i, v in enumerate(value)]
+    if not isinstance(value, dict):
+        return value
+    if len(value) == 1 and next(iter(value)).startswith("__"):
+        (tag, body), = value.items()
+        if tag == "__float__" and body in ("inf", "-inf", "nan"):
+            return float(body)
+        if tag == "__tuple__" and isinstance(body, list):
+            return tuple(_decode(v, f"{where}[{i}]") for i, v in enumerate(body))
+        if tag == "__class__" and isinstance(body, str):
+            return _resolve_class(body, where)
+        if tag == "__box__" and isinstance(body, dict):
+            dtype = np.dtype(body["dtype"])
+            shape = tuple(int(s) for s in body["shape"])
+            low = np.array([float(v) for v in body["low"]], dtype=dtype).reshape(shape)
+            high = np.array([float(v) for v in body["high"]], dtype=dtype).reshape(shape)
+            return spaces.Box(low, high, shape, dtype)
+        raise ValueError(f"{where}: unknown entry {tag!r}")
+    return {k: _decode(v, f"{where}.{k}") for k, v in value.items()}
+
+
+def _resolve_class(name: str, where: str) -> type:
+    """A class by `module:qualname`, only from `CLASS_MODULES` (importing a library module runs
+    only that library's own code)."""
+    module_name, _, qualname = name.partition(":")
+    if not module_name.startswith(CLASS_MODULES) or not qualname:
+        raise ValueError(f"{where}: class {name!r} is not from {CLASS_MODULES}")
+    try:
+        obj: Any = importlib.import_module(module_name)
+        for part in qualname.split("."):
+            obj = getattr(obj, part)
+    except (ImportError, AttributeError):
+        raise ValueError(f"{where}: no class {name!r}") from None
+    if not isinstance(obj, type):
+        raise ValueError(f"{where}: {name!r} is not a class")
+    return obj
+
+
+# ------------------------------------------------------------------------------------- VecNormalize
+
+
+def normalizer_state(venv: Any) -> dict[str, Any]:
+    """The statistics and settings of a `VecNormalize` as JSON (floats round-trip exactly)."""
+    if isinstance(venv.obs_rms, dict):
+        raise ValueError("VecNormalize over dict observations is not supported")
+
+    def rms(r: Any) -> dict[str, Any]:
+        return {"mean": np.asarray(r.mean, dtype=np.float64).tolist(), "var": np.asarray(r.var, dtype=np.float64).tolist(),
+                "count": float(r.count)}
+
+    return {"format": NORMALIZER_FORMAT, "version": VERSION, "norm_obs": bool(venv.norm_obs),
+            "norm_reward": bool(venv.norm_reward), "clip_obs": float(venv.clip_obs),
+            "clip_reward": float(venv.clip_reward), "gamma": float(venv.gamma), "epsilon": float(venv.epsilon),
+            "obs_rms": rms(venv.obs_rms), "ret_rms": rms(venv.ret_rms)}
+
+
+def _running_mean_std(data: Any, shape: tuple[int, ...], where: str) -> Any:
+    from stable_baselines3.common.running_mean_std import RunningMeanStd
+
+    rms = RunningMeanStd(shape=shape)
+    mean, var = np.asarray(data["mean"], dtype=np.float64), np.asarray(data["var"], dtype=np.float64)
+    count = float(data["count"])
+    if mean.shape != shape or var.shape != shape:
+        raise ValueError(f"{where}: statistics of shape {mean.shape}, the observations have {shape}")
+    if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(var)) and np.all(var >= 0) and np.isfinite(count)
+            and count > 0):
+        raise ValueError(f"{where}: statistics are not finite (or a variance is negative)")
+    rms.mean, rms.var, rms.count = mean, var, count
+    return rms
+
+
+_NORMALIZER_SETTINGS = ("norm_obs", "norm_reward", "clip_obs", "clip_reward", "gamma", "epsilon")
+
+
+def _check_normalizer_state(state: Any, where: str) -> dict[str, Any]:
+    if not isinstance(state, dict) or state.get("format") != NORMALIZER_FORMAT:
+        raise ValueError(f"{where}: not a VecNormalize statistics file (format {NORMALIZER_FORMAT!r})")
+    missing = [k for k in (*_NORMALIZER_SETTINGS, "obs_rms", "ret_rms") if k not in state]
+    if missing:
+        raise ValueError(f"{where}: missing {missing}")
+    return state
+
+
+def _settings(state: dict[str, Any], where: str) -> dict[str, Any]:
+    settings = {}
+    for key in _NORMALIZER_SETTINGS:
+        value = state[key]
+        if key.startswith("norm_"):
+            if not isinstance(value, bool):
+                raise ValueError(f"{where}: {key} must be true or false, got {value!r}")
+        elif isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+            raise ValueError(f"{where}: {key} must be a finite number, got {value!r}")
+        settings[key] = value if key.startswith("norm_") else float(value)
+    return settings
+
+
+def frozen_normalizer(state: dict[str, Any], observation_space: Any, action_space: Any, where: str = "statistics"
+                      ) -> Any:
+    """A `VecNormalize` without an environment, its statistics frozen: what stable-baselines3's
+    own unpickling gives (`__setstate__`, no `set_venv`), built from JSON. Only `normalize_obs`
+    is meant to be called on it."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    state = _check_normalizer_state(state, where)
+    shape = tuple(observation_space.shape)
+    normalizer = VecNormalize.__new__(VecNormalize)
+    normalizer.__setstate__({
+        "num_envs": 1, "observation_space": observation_space, "action_space": action_space, "render_mode": None,
+        "metadata": {}, "reset_infos": [{}], "_seeds": [None], "_options": [{}], "norm_obs_keys": None,
+        **_settings(state, where),
+        "obs_rms": _running_mean_std(state["obs_rms"], shape, f"{where} obs_rms"),
+        "ret_rms": _running_mean_std(state["ret_rms"], (), f"{where} ret_rms"),
+        "training": False, "old_reward": np.array([])})
+    return normalizer
+
+
+def wrap_with_normalizer(venv: Any, state: dict[str, Any], where: str = "statistics") -> Any:
+    """`VecNormalize(venv)` with the settings and running statistics of `state` (to train on)."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    state = _check_normalizer_state(state, where)
+    wrapper = VecNormalize(venv, training=True, **_settings(state, where))
+    wrapper.obs_rms = _running_mean_std(state["obs_rms"], tuple(venv.observation_space.shape), f"{where} obs_rms")
+    wrapper.ret_rms = _running_mean_std(state["ret_rms"], (), f"{where} ret_rms")
+    return wrapper
+
+
+# ------------------------------------------------------------------------------------------ policy
+
+
+def _algo_name(model_or_class: Any) -> str:
+    from .train import algorithms
+
+    cls = model_or_class if isinstance(model_or_class, type) else type(model_or_class)
+    for name, algo_cls in algorithms().items():
+        if cls is algo_cls:
+            return name
+    raise ValueError(f"{cls.__name__} is not one of the algorithms `train` knows ({sorted(algorithms())})")
+
+
+def _policy_alias(algo: str, policy: Any) -> str:
+    from .train import algorithms
+
+    aliases = [name for name, cls in algorithms()[algo].policy_aliases.items() if cls is type(policy)]
+    if not aliases:
+        raise ValueError(f"{type(policy).__name__} is none of {algo}'s named policies "
+                         f"({sorted(algorithms()[algo].policy_aliases)})")
+    return aliases[0]
+
+
+def write_policy(folder: Path, algo: str, policy: Any, normalizer: Any, env_id: str, env_kwargs: dict[str, Any]
+                 ) -> None:
+    """Write policy.json, policy.pt and (with a normaliser) vecnormalize.json into `folder`.
+
+    All three are written to temporary files first; then policy.json goes, the others move into
+    place and policy.json comes back last, so an interrupted save never leaves a policy.json beside
+    weights or statistics of another save."""
+    import torch
+
+    parameters = {k: v for k, v in policy._get_constructor_parameters().items() if k != "lr_schedule"}
+    document = {"format": POLICY_FORMAT, "version": VERSION, "algo": algo, "policy": _policy_alias(algo, policy),
+                "parameters": _encode(parameters, "policy parameters"), "env_id": env_id,
+                "env_kwargs": {k: v for k, v in env_kwargs.items() if k not in NOT_ENV_KWARGS}}
+    with contextlib.ExitStack() as stack:
+        # Entered in this order, the files move into place in the reverse: weights, statistics, policy.json.
+        document_tmp = stack.enter_context(atomic_path(folder / POLICY_JSON))
+        stats_tmp = stack.enter_context(atomic_path(folder / NORMALIZER_JSON)) if normalizer is not None else None
+        weights_tmp = stack.enter_context(atomic_path(folder / POLICY_WEIGHTS))
+        torch.save(policy.state_dict(), weights_tmp)
+        document_tmp.write_text(dumps(document, indent=2) + "\n")
+        if stats_tmp is not None:
+            stats_tmp.write_text(dumps(normalizer_state(normalizer), indent=2) + "\n")
+        (folder / POLICY_JSON).unlink(missing_ok=True)
+        if stats_tmp is None:
+            (folder / NORMALIZER_JSON).unlink(missing_ok=True)
+
+
+def save_policy(model: Any, folder: str | Path, env_id: str, env_kwargs: dict[str, Any]) -> Path:
+    """Save a stable-baselines3 model's policy (and its VecNormalize statistics) in the safe format."""
+    folder = Path(folder)
+    write_policy(folder, _algo_name(model), model.policy, model.get_vec_normalize_env(), env_id, env_kwargs)
+    return folder
+
+
+def _load_weights(path: Path, what: str) -> Any:
+    """`torch.load(weights_only=True)`: tensors and plain containers, never arbitrary objects."""
+    import pickle
+
+    import torch
+
+    if not path.is_file():
+        raise PolicyFormatError(f"{what}: no file {path}")
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise PolicyFormatError(f"{path}: refused, it holds more than tensors ({first})") from None
+    except Exception as exc:  # truncated or not a torch file at all: torch raises many kinds
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise PolicyFormatError(f"{path}: not a readable weights file ({first})") from None
+
+
+def _read_document(path: Path, fmt: str) -> dict[str, Any]:
+    try:
+        document = read_json(path, what=fmt)
+    except FileNotFoundError as exc:
+        raise PolicyFormatError(str(exc.strerror)) from None
+    except ValueError as exc:
+        raise PolicyFormatError(str(exc)) from None
+    if not isinstance(document, dict) or document.get("format") != fmt:
+        raise PolicyFormatError(f"{path} is not an {fmt} file (no \"format\": {fmt!r})")
+    if not isinstance(document.get("version"), int) or document["version"] > VERSION:
+        raise PolicyFormatError(f"{path}: format version {document.get('version')!r}; this version reads "
+                                f"up to {VERSION}")
+    return document
+
+
+def is_policy_folder(folder: Path) -> bool:
+    return (Path(folder) / POLICY_JSON).is_file()
+
+
+def is_sb3_folder(folder: Path) -> bool:
+    return (Path(folder) / SB3_MODEL).is_file()
+
+
+def build_policy(document: dict[str, Any], where: str) -> Any:
+    """An untrained policy network as policy.json describes it."""
+    from .train import algorithms
+
+    algo = document.get("algo")
+    algos = algorithms()
+    if algo not in algos:
+        raise PolicyFormatError(f"{where}: unknown algorithm {algo!r} (known: {sorted(algos)})")
+    alias = document.get("policy")
+    if alias not in algos[algo].policy_aliases:
+        raise PolicyFormatError(f"{where}: {algo} has no policy {alias!r} ({sorted(algos[algo].policy_aliases)})")
+    try:
+        parameters = _decode(document.get("parameters", {}), "parameters")
+        policy_cls = algos[algo].policy_aliases[alias]
+        policy = policy_cls(**parameters, lr_schedule=policy_cls._dummy_schedule)
+    except (TypeError, ValueError, KeyError) as exc:
+        raise PolicyFormatError(f"{where}: cannot rebuild the {algo} policy ({exc})") from None
+    return policy
+
+
+def load_policy(folder: str | Path) -> LoadedPolicy:
+    """Load a policy folder written by `save_policy` (no code in it can run)."""
+    folder = Path(folder)
+    document = _read_document(folder / POLICY_JSON, POLICY_FORMAT)
+    where = str(folder / POLICY_JSON)
+    policy = build_policy(document, where)
+    state = _load_weights(folder / POLICY_WEIGHTS, "policy weights")
+    try:
+        policy.load_state_dict(state, strict=True)
+    except (RuntimeError, TypeError, AttributeError) as exc:
+        first = str(exc).strip().splitlines()[0]
+        raise PolicyFormatError(f"{folder / POLICY_WEIGHTS} does not fit {where} ({first})") from None
+    policy.set_training_mode(False)
+    normalizer = None
+    if (folder / NORMALIZER_JSON).exists():
+        stats = _read_document(folder / NORMALIZER_JSON, NORMALIZER_FORMAT)
+        try:
+            normalizer = frozen_normalizer(stats, policy.observation_space, policy.action_space,
+                                           str(folder / NORMALIZER_JSON))
+        except (TypeError, ValueError, KeyError) as exc:
+            raise PolicyFormatError(f"{folder / NORMALIZER_JSON}: {exc}") from None
+    env_kwargs = document.get("env_kwargs") or {}
+    if not isinstance(env_kwargs, dict):
+        raise PolicyFormatError(f"{where}: env_kwargs must be a dict")
+    return LoadedPolicy(document["algo"], policy, normalizer, document.get("env_id", "ODV-ZPathILC-v0"),
+                        env_kwargs, folder)
+
+
+# ------------------------------------------------------------------------------ stable-baselines3 zips
+
+
+def load_sb3_run(path: str | Path, trust_pickle: bool = False) -> LoadedPolicy:
+    """A run folder of stable-baselines3 files (model.zip, vecnormalize.pkl, config.json), or a
+    model .zip. Pickle-based: refused unless `trust_pickle`, and then loaded with a warning."""
+    import pickle
+
+    from .train import algorithms
+
+    path = Path(path)
+    folder, model_file = (path, path / SB3_MODEL) if path.is_dir() else (path.parent, path)
+    if not model_file.is_file():
+        raise FileNotFoundError(2, f"no trained model at {model_file}", str(model_file))
+    if not trust_pickle:
+        raise UntrustedPickleError(untrusted_message(model_file))
+    warnings.warn(f"loading {model_file} with pickle (--trust-pickle): any code in it runs now", stacklevel=2)
+    config_file = folder / "config.json"
+    config = read_json(config_file, "run config") if config_file.exists() else {}
+    algo = config.get("algo")
+    algos = algorithms()
+    if algo not in algos:
+        raise PolicyFormatError(f"{config_file} does not name a known algorithm ({sorted(algos)}); got {algo!r}")
+    try:
+        model = algos[algo].load(model_file, device="cpu")
+    except Exception as exc:
+        raise PolicyFormatError(f"{model_file}: not a readable {algo} model ({exc})") from None
+    stats_file = folder / ("best_vecnormalize.pkl" if model_file.name == "best_model.zip" else SB3_NORMALIZER)
+    normalizer = None
+    if stats_file.exists():
+        try:
+            with stats_file.open("rb") as f:
+                normalizer = pickle.load(f)  # VecNormalize.load without an env to wrap
+        except Exception as exc:
+            raise PolicyFormatError(f"{stats_file}: not a readable VecNormalize pickle ({exc})") from None
+        normalizer.training = False
+    env_kwargs = {k: v for k, v in config.get("env_kwargs", {}).items() if k not in NOT_ENV_KWARGS}
+    model.policy.set_training_mode(False)
+    return LoadedPolicy(algo, model.policy, normalizer, config.get("env_id", "ODV-ZPathILC-v0"), env_kwargs, folder)
+
+
+def act(loaded: LoadedPolicy, observations: np.ndarray) -> np.ndarray:
+    """Deterministic actions for a batch of raw observations, as `PolicyTuner` computes them."""
+    obs = np.asarray(observations, dtype=np.float32)
+    if loaded.normalizer is not None:
+        obs = loaded.normalizer.normalize_obs(obs).astype(np.float32)
+    action, _ = loaded.policy.predict(obs, deterministic=True)
+    return np.asarray(action)
+
+
+def probe_observations(loaded: LoadedPolicy, count: int = 64, seed: int = 0) -> np.ndarray:
+    """Observations to compare two copies of a policy on: the first observation of the paper split
+    and of train scenarios, then samples from the whole observation space."""
+    import gymnasium as gym
+
+    import odv_env  # noqa: F401  (registers the ids)
+
+    rows = []
+    for split, scenario in (("paper", None), ("train", 0), ("train", 1)):
+        env = gym.make(loaded.env_id, split=split, scenario=scenario, **loaded.env_kwargs)
+        try:
+            rows.append(env.reset(seed=seed)[0])
+        finally:
+            env.close()
+    space = loaded.policy.observation_space
+    space.seed(seed)
+    rows += [space.sample() for _ in range(max(count - len(rows), 0))]
+    return np.asarray(rows, dtype=np.float32)
+
+
+def convert_sb3_run(source: str | Path, target: str | Path, trust_pickle: bool = False,
+                    log: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Convert a stable-baselines3 run folder to the safe format in `target` (may be `source`);
+    the converted policy must give exactly the original's actions on `probe_observations`, else
+    nothing is written. Returns what was checked."""
+    say = log or (lambda message: None)
+    original = load_sb3_run(source, trust_pickle=trust_pickle)
+    target = Path(target)
+    target.mkdir(parents=True, exist_ok=True)
+    staging = target / f".convert-{original.algo}"
+    staging.mkdir(exist_ok=True)
+    try:
+        write_policy(staging, original.algo, original.policy, original.normalizer, original.env_id,
+                     original.env_kwargs)
+        converted = load_policy(staging)
+        observations = probe_observations(original)
+        before, after = act(original, observations), act(converted, observations)
+        if not np.array_equal(before, after):
+            raise PolicyFormatError(f"converting {source}: the converted policy's actions differ from the "
+                                    f"original's (largest difference {np.max(np.abs(before - after)):g}); "
+                                    "nothing written")
+        for name in (POLICY_WEIGHTS, NORMALIZER_JSON, POLICY_JSON):  # policy.json last, as write_policy does
+            if (staging / name).exists():
+                (staging / name).replace(target / name)
+    finally:
+        for leftover in staging.iterdir():
+            leftover.unlink()
+        staging.rmdir()
+    say(f"convert: {source} -> {target}: identical actions on {len(observations)} observations")
+    return {"source": str(source), "target": str(target), "algo": original.algo,
+            "observations_checked": int(len(observations)), "identical_actions": True}
+
+
+# ---------------------------------------------------------------------------------- training states
+
+
+def save_training_state(model: Any, folder: Path, env_id: str, env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """Everything `restore_training_state` needs to continue training `model`, into `folder`."""
+    import torch
+    from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+    from stable_baselines3.common.save_util import recursive_getattr
+
+    save_policy(model, folder, env_id, env_kwargs)
+    state_dicts, variables = model._get_torch_save_params()
+    params = model.get_parameters()
+    extra = {"params": {k: v for k, v in params.items() if k != "policy" and k in state_dicts},
+             "variables": {name: recursive_getattr(model, name).detach().clone() for name in variables
+                           if recursive_getattr(model, name) is not None}}
+    with atomic_path(folder / TRAINING_WEIGHTS) as tmp:
+        torch.save(extra, tmp)
+    document = {"format": TRAINING_FORMAT, "version": VERSION, "algo": _algo_name(model),
+                "num_timesteps": int(model.num_timesteps), "n_updates": int(getattr(model, "_n_updates", 0)),
+                "episode_num": int(getattr(model, "_episode_num", 0)), "replay_buffer": None}
+    if isinstance(model, OffPolicyAlgorithm) and model.replay_buffer is not None:
+        buffer = model.replay_buffer
+        if isinstance(buffer.observations, dict):
+            raise ValueError("replay buffers of dict observations are not supported")
+        filled = buffer.buffer_size if buffer.full else buffer.pos
+        arrays = {name: getattr(buffer, name)[:filled] for name in REPLAY_ARRAYS
+                  if getattr(buffer, name, None) is not None}
+        with atomic_path(folder / REPLAY_BUFFER) as tmp:
+            with tmp.open("wb") as f:
+                np.savez(f, pos=np.int64(buffer.pos), full=np.bool_(buffer.full), **arrays)
+        document["replay_buffer"] = REPLAY_BUFFER
+    write_json(folder / TRAINING_JSON, document)  # last: a training.json means the state is complete
+    return document
+
+
+def read_training_state(folder: Path) -> dict[str, Any]:
+    """Read a training state from `folder` into memory (nothing is applied yet): raises
+    PolicyFormatError naming the file when any part is missing or unreadable."""
+    folder = Path(folder)
+    document = _read_document(folder / TRAINING_JSON, TRAINING_FORMAT)
+    policy_document = _read_document(folder / POLICY_JSON, POLICY_FORMAT)
+    state: dict[str, Any] = {"document": document, "policy_document": policy_document, "folder": folder,
+                             "policy": _load_weights(folder / POLICY_WEIGHTS, "policy weights"),
+                             "extra": _load_weights(folder / TRAINING_WEIGHTS, "training state"),
+                             "normalizer": None, "replay": None}
+    if (folder / NORMALIZER_JSON).exists():
+        state["normalizer"] = _read_document(folder / NORMALIZER_JSON, NORMALIZER_FORMAT)
+    if document.get("replay_buffer"):
+        path = folder / REPLAY_BUFFER
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                state["replay"] = {name: data[name] for name in data.files}
+        except Exception as exc:
+            raise PolicyFormatError(f"{path}: not a readable replay buffer ({exc})") from None
+    extra = state["extra"]
+    if not (isinstance(extra, dict) and isinstance(extra.get("params"), dict) and isinstance(extra.get("variables"), dict)):
+        raise PolicyFormatError(f"{folder / TRAINING_WEIGHTS}: not a training state")
+    return state
+
+
+def restore_training_state(model: Any, state: dict[str, Any]) -> None:
+    """Put a state from `read_training_state` into a freshly built `model` of the same configuration;
+    raises PolicyFormatError when it does not fit."""
+    from stable_baselines3.common.save_util import recursive_getattr, recursive_setattr
+
+    folder = state["folder"]
+    document = state["document"]
+    if document.get("algo") != _algo_name(model):
+        raise PolicyFormatError(f"{folder}: a {document.get('algo')} state, the run trains {_algo_name(model)}")
+    state_dicts, variables = model._get_torch_save_params()
+    params = {"policy": state["policy"], **state["extra"]["params"]}
+    if set(params) != set(state_dicts) or set(state["extra"]["variables"]) - set(variables):
+        raise PolicyFormatError(f"{folder}: holds {sorted(params)}, the {document['algo']} model needs "
+                                f"{sorted(state_dicts)}")
+    try:
+        model.set_parameters(params, exact_match=True, device=model.device)
+        for name, tensor in state["extra"]["variables"].items():
+            if recursive_getattr(model, name).shape != tensor.shape:
+                raise ValueError(f"{name} has shape {tuple(tensor.shape)}")
+            recursive_setattr(model, f"{name}.data", tensor.data)
+    except (RuntimeError, ValueError, KeyError, TypeError) as exc:
+        first = str(exc).strip().splitlines()[0]
+        raise PolicyFormatError(f"{folder}: the saved state does not fit the model ({first})") from None
+    if state["replay"] is not None:
+        _restore_replay(model.replay_buffer, state["replay"], folder / REPLAY_BUFFER)
+    model.num_timesteps = int(document["num_timesteps"])
+    model._n_updates = int(document.get("n_updates", 0))
+    model._episode_num = int(document.get("episode_num", 0))
+
+
+def _restore_replay(buffer: Any, data: dict[str, np.ndarray], where: Path) -> None:
+    pos, full = int(data["pos"]), bool(data["full"])
+    filled = buffer.buffer_size if full else pos
+    if not 0 <= pos <= buffer.buffer_size:
+        raise PolicyFormatError(f"{where}: position {pos} outside the buffer's {buffer.buffer_size}")
+    for name in REPLAY_ARRAYS:
+        target = getattr(buffer, name, None)
+        if target is None:
+            continue
+        if name not in data or data[name].shape != (filled, *target.shape[1:]):
+            shape = None if name not in data else data[name].shape
+            raise PolicyFormatError(f"{where}: {name} has shape {shape}, expected {(filled, *target.shape[1:])}")
+        target[:filled] = data[name]
+    buffer.pos, buffer.full = pos, full
