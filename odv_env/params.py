@@ -159,6 +159,11 @@ class SimConfig:
     """Physics sub-steps per 0.01 s control period (2 ms); the wheel PID loops run at this rate."""
 
     def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            expected = f.default_factory if f.default_factory is not dataclasses.MISSING else None
+            if isinstance(expected, type) and not isinstance(getattr(self, f.name), expected):
+                raise TypeError(f"SimConfig.{f.name} must be an odv_env.{expected.__name__}, "
+                                f"got {type(getattr(self, f.name)).__name__} {getattr(self, f.name)!r}")
         if not (isinstance(self.substeps, int) and 1 <= self.substeps <= 1000):
             raise ValueError(f"SimConfig.substeps must be an integer in [1, 1000], got {self.substeps!r}")
 

@@ -54,6 +54,10 @@ The outer PI loop is the operator's and stays at its default.
 Every generated script is valid (``trajectory()`` accepts it; tests check it over many indices)
 and the vehicle stays finite on it (the test split is checked in full). Script numbers are rounded
 (mm, 0.001 m/s, 0.01 deg) so the text is short; the geometry is tracked from the rounded values.
+
+Sampled trajectories are cached by script text (scenarios are replayed many times), up to
+:data:`TRAJECTORY_CACHE_BYTES` in all (:data:`trajectory_cache`): a long custom script samples to
+about 150 MB, so a cache bounded by count would hold gigabytes.
 """
 
 from __future__ import annotations
@@ -61,7 +65,11 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import sys
+import threading
+from collections import OrderedDict
 from dataclasses import dataclass
+
 import numpy as np
 
 from .params import SensorParams, SimConfig
@@ -176,9 +184,74 @@ class Scenario:
         return cls("custom", None, None, script, config)
 
 
-@functools.lru_cache(maxsize=256)
+TRAJECTORY_CACHE_BYTES = 256 * 2**20
+"""The most bytes the trajectory cache holds (arrays and script texts); the least recently used
+trajectories go first. 256 MiB: every generated scenario's (well under 1 MB each), or one
+2 M-step custom script (about 150 MB)."""
+
+
+class TrajectoryCache:
+    """Sampled trajectories by (script, dt), bounded in bytes, least recently used dropped first.
+
+    ``max_bytes`` None reads :data:`TRAJECTORY_CACHE_BYTES` at each insertion, so setting that
+    constant configures the shared cache. A trajectory larger than the bound is returned but not
+    kept. Thread-safe: environments may be stepped from threads. Trajectories are read-only, so
+    sharing one is safe."""
+
+    def __init__(self, max_bytes: int | None = None) -> None:
+        self.max_bytes = max_bytes
+        self._items: OrderedDict[tuple[str, float], tuple[Trajectory, int]] = OrderedDict()
+        self._bytes = 0
+        self._lock = threading.Lock()
+
+    @property
+    def limit(self) -> int:
+        return TRAJECTORY_CACHE_BYTES if self.max_bytes is None else self.max_bytes
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes held now."""
+        return self._bytes
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def __contains__(self, key: tuple[str, float]) -> bool:
+        return key in self._items
+
+    def clear(self) -> None:
+        with self._lock:
+            self._items.clear()
+            self._bytes = 0
+
+    def get(self, script: str, dt: float) -> Trajectory:
+        key = (script, float(dt))
+        with self._lock:
+            hit = self._items.get(key)
+            if hit is not None:
+                self._items.move_to_end(key)
+                return hit[0]
+        value = trajectory(script, dt)  # outside the lock: a long script takes a while to sample
+        size = sys.getsizeof(script) + sum(a.nbytes for a in (value.t, value.pose, value.velocity,
+                                                                value.acceleration, value.segment_starts))
+        with self._lock:
+            if key in self._items:  # another thread sampled it meanwhile
+                return self._items[key][0]
+            if size <= self.limit:
+                self._items[key] = (value, size)
+                self._bytes += size
+                while self._bytes > self.limit:
+                    _, (_, dropped) = self._items.popitem(last=False)
+                    self._bytes -= dropped
+        return value
+
+
+trajectory_cache = TrajectoryCache()
+"""The cache every scenario's ``trajectory()`` goes through."""
+
+
 def _trajectory(script: str, dt: float) -> Trajectory:
-    return trajectory(script, dt)  # arrays are read-only, so sharing them is safe
+    return trajectory_cache.get(script, dt)
 
 
 def make_scenario(split: str, which: int | np.random.Generator | None = None) -> Scenario:

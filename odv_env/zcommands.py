@@ -437,6 +437,7 @@ def _arc(pose: _Pose, center_x: float, center_y: float, sweep: float, velocity: 
 
 # --------------------------------------------------------------------------- parsing
 
+_BOM = "\ufeff"
 _SPACE = re.compile(r"(?:\s+|#[^\n]*)*")
 _NAME = re.compile(r"[A-Za-z][A-Za-z0-9_-]*")
 _WORD = re.compile(r"[^\s,();#]+")
@@ -501,7 +502,11 @@ def parse(text: str) -> list[Command]:
     :func:`trajectory`.
     """
     if not isinstance(text, str):
-        raise TypeError(f"a script is a str, got {type(text).__name__}")
+        raise TypeError(f"a script is a str, got {type(text).__name__}"
+                        + (" (decode it first, e.g. data.decode('utf-8'))" if isinstance(text, (bytes, bytearray))
+                           else ""))
+    if text.startswith(_BOM):
+        text = text[1:]  # a byte-order mark that an editor put first: not part of the script (nor a column)
     scanner = _Scanner(text)
     commands = []
     scanner.skip()
@@ -511,9 +516,18 @@ def parse(text: str) -> list[Command]:
     return commands
 
 
+def _name_like(word: str) -> bool:
+    """Letters, digits, '_' and '-' in any script: what a user means as one name."""
+    return all(c.isalnum() or c in "_-" for c in word)
+
+
 def _parse_command(s: _Scanner) -> Command:
     start = s.pos
     name = s.take(_NAME)
+    word = _WORD.match(s.text, start)
+    if word is not None and word.group() != name and word.group()[0].isalpha() and _name_like(word.group()):
+        # A name with letters the grammar does not take ('tränslate'): quote all of it, not 'tr'.
+        raise s.error(f"unknown command {_short(word.group())!r} (expected one of {', '.join(COMMANDS)})", start)
     if not name:
         raise s.error(f"expected a command name, found {s.found()}")
     cls = COMMANDS.get(_normalize(name))
@@ -626,7 +640,18 @@ def trajectory(commands: Iterable[Command] | str, dt: float = 0.01,
         raise ValueError(f"start must be three finite numbers (x m, y m, theta rad), got {start!r}")
     if isinstance(commands, str):
         commands = parse(commands)
-    commands = tuple(commands)
+    elif isinstance(commands, (bytes, bytearray)):
+        raise TypeError(f"a script is text (str), got {type(commands).__name__}: decode it first, "
+                        "e.g. data.decode('utf-8')")
+    try:
+        commands = tuple(commands)
+    except TypeError:
+        raise TypeError(f"commands must be a script (str) or an iterable of Z-commands, got "
+                        f"{type(commands).__name__}") from None
+    for index, command in enumerate(commands):
+        if not isinstance(command, _Command):
+            raise TypeError(f"command {index + 1} is of type {type(command).__name__!r}, not a Z-command "
+                            f"(one of {', '.join(cls.__name__ for cls in COMMANDS.values())})")
     if not commands:
         raise ZCommandError("no commands: a trajectory needs at least one")
     segments = _plan(commands, pose)

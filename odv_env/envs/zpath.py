@@ -53,6 +53,12 @@ Episode end
     *terminated*, not truncated: the phase is part of the observation, so the end of the path is
     a terminal state of the task's MDP (a finite-horizon tracking task with nothing after it, and
     nothing to bootstrap), not a time limit imposed from outside. Stepping after it raises.
+    The episode is also *terminated* when the pass is lost: a non-finite state, error or reward
+    (an unstable vehicle, an absurd script) or a position error at the observation's bound
+    (20 m). That step's observation is finite and inside the space (as every observation is:
+    non-finite entries are 0, the rest clipped), ``info["reason"]`` says why, and its reward is the worst the rest of the
+    pass could have given, the bound's cost for every period left, so that losing the vehicle
+    never pays.
 
 Scenarios
     ``gymnasium.make("ODV-ZPath-v0", split="paper", scenario=None, script=None, config=None)``:
@@ -64,7 +70,8 @@ Scenarios
 
 info
     ``"error"``: the per-axis measured error of the period (float64 (3,)), ``"t"``: its time [s];
-    reset's info also has ``"noise_seed"`` and ``"scenario"`` (its name).
+    reset's info also has ``"noise_seed"`` and ``"scenario"`` (its name); a step that loses the
+    pass adds ``"reason"``.
 
 Rendering
     ``render_mode="rgb_array"`` (matplotlib Agg, no screen) or ``"human"`` (a pyplot window, drawn
@@ -101,6 +108,7 @@ VELOCITY_WINDOW = 10
 _ERROR_BOUND = (20.0, 20.0, math.pi)
 _VELOCITY_BOUND = (10.0, 10.0, 10.0)
 _INTEGRAL_BOUND = (1000.0, 1000.0, 100.0)
+_COMPLEX = (complex, np.complexfloating)
 
 
 @njit(cache=True)
@@ -123,7 +131,7 @@ def _observe(k_done, ref_vel, meas, error, pi_integral, dt, preview, window, low
     i += 6
     obs[i] = nxt / n
     for i in range(obs.shape[0]):
-        obs[i] = min(max(obs[i], low[i]), high[i])
+        obs[i] = min(max(obs[i], low[i]), high[i]) if obs[i] == obs[i] else 0.0  # NaN: a lost pass (see step)
 
 
 @njit(cache=True)
@@ -172,6 +180,8 @@ class ZPathEnv(gym.Env[np.ndarray, np.ndarray]):
         self.render_mode = render_mode
         self.action_limits = _triple(action_limits, "action_limits")
         self._weights = 1.0 / _triple(error_scale, "error_scale") ** 2
+        # A position error at the observation's bound costs at least this much per period.
+        self._lost_below = -float(min(self._weights[0], self._weights[1])) * _ERROR_BOUND[0] ** 2
         self._preview = np.asarray(preview_steps, dtype=np.int64)
         if self._preview.ndim != 1 or len(self._preview) == 0 or np.any(self._preview < 0):
             raise ValueError(f"preview_steps must be a non-empty sequence of ints >= 0, got {preview_steps!r}")
@@ -232,9 +242,15 @@ class ZPathEnv(gym.Env[np.ndarray, np.ndarray]):
                          self._weights, self._low, self._high, obs, err)
         self._k = self._stepper.k = k + 1
         terminated = self._k >= self._n
+        info = {"error": err, "t": k * self._dt}
+        if not reward > self._lost_below:  # cheap: a lost pass costs at least this (NaN fails it too)
+            reason = self._lost(reward, err)
+            if reason:
+                reward, terminated, info["reason"] = self._lost_reward(k), True, reason
+                self._n = self._k  # nothing after a lost pass: the next step raises as at the path's end
         if self.render_mode == "human" and (k % self._frame_every == 0 or terminated):
             self.render()
-        return obs, reward, terminated, False, {"error": err, "t": k * self._dt}
+        return obs, reward, terminated, False, info
 
     def render(self) -> np.ndarray | None:
         if self._renderer is None:
@@ -254,17 +270,39 @@ class ZPathEnv(gym.Env[np.ndarray, np.ndarray]):
 
     # ------------------------------------------------------------------ helpers
 
+    def _lost(self, reward: float, err: np.ndarray) -> str:
+        """Why the pass is lost after this period ("" while it is not)."""
+        if not (math.isfinite(reward) and np.isfinite(err).all()):
+            return "non-finite state, error or reward"
+        if abs(err[0]) >= _ERROR_BOUND[0] or abs(err[1]) >= _ERROR_BOUND[1]:
+            return f"position error beyond {_ERROR_BOUND[0]:g} m"
+        return ""
+
+    def _lost_reward(self, k: int) -> float:
+        """The cost of an error at the observation's bounds, for this period and every one left."""
+        worst = float(np.sum(self._weights * np.square(_ERROR_BOUND)))
+        return -worst * (self._n - k)
+
     def _action_values(self, action: Any) -> tuple[float, float, float]:
         """The three action values as floats; ValueError for anything not in the action space."""
         try:
-            if isinstance(action, np.ndarray) and action.shape != (3,):
-                raise ValueError
-            a0, a1, a2 = action
+            # Complex numbers are refused: numpy orders them, and float() would drop the imaginary part.
+            if isinstance(action, np.ndarray):
+                if action.shape != (3,) or action.dtype.kind == "c":
+                    raise ValueError
+                a0, a1, a2 = action
+            else:
+                a0, a1, a2 = action
+                if isinstance(a0, _COMPLEX) or isinstance(a1, _COMPLEX) or isinstance(a2, _COMPLEX):
+                    raise ValueError
             if -1.0 <= a0 <= 1.0 and -1.0 <= a1 <= 1.0 and -1.0 <= a2 <= 1.0:  # False for NaN too
                 return float(a0), float(a1), float(a2)
         except (TypeError, ValueError):
-            raise ValueError(f"action must be three numbers in [-1, 1] (the action space), got {action!r}") from None
-        values = np.asarray(action, dtype=np.float64)
+            raise ValueError(f"action must be three real numbers in [-1, 1] (the action space), got {action!r}"
+                             ) from None
+        values = np.asarray(action)
+        if values.dtype.kind not in "biuf":
+            raise ValueError(f"action must be three real numbers in [-1, 1] (the action space), got {action!r}")
         if not np.all(np.isfinite(values)):
             raise ValueError(f"action must be finite, got {action!r} (NaN or infinite entries)")
         raise ValueError(f"action {action!r} is outside the action space [-1, 1]^3")

@@ -328,6 +328,8 @@ class ZPathILCEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def _check_action(self, action: Any) -> np.ndarray:
         shape = self.action_space.shape
+        if np.iscomplexobj(action):  # np.asarray(..., float64) would drop the imaginary part silently
+            raise ValueError(f"action must be {shape[0]} real numbers in [-1, 1], got {action!r}")
         try:
             a = np.asarray(action, dtype=np.float64)
         except (TypeError, ValueError):
