@@ -173,18 +173,27 @@ def compare(split: str, results: dict[str, Any], iterations: int) -> list[dict[s
             for key in ("final_sigma", "auc")]
 
 
-def run_benchmark(config: BenchmarkConfig, log: Any = None, out: Path | None = None) -> dict[str, Any]:
-    """Evaluate every tuner on both splits; returns the JSON document (rows, comparisons, details)."""
+def load_learned_tuners(config: BenchmarkConfig, log: Any = None) -> dict[str, list[PolicyTuner]]:
+    """Every learned tuner of the benchmark, loaded (one per training seed); see `learned_models`."""
     say = log or (lambda message: None)
-    it = config.iterations
-    splits = {"test": config.test_scenarios, "paper": config.paper_episodes}
-    # Load every learned tuner first: a bad policy folder fails now, not after the rules have run.
     models = learned_models(config)
     missing = [algo for algo in config.algos if f"rl-{algo}" not in models]
     if models and missing:
         say(f"benchmark: no {', '.join(missing)} policies in {config.policies}; those rows are left out")
-    policies = {name: [PolicyTuner.load(run, name, trust_pickle=config.trust_pickle) for run in runs]
-                for name, runs in models.items()}
+    return {name: [PolicyTuner.load(run, name, trust_pickle=config.trust_pickle) for run in runs]
+            for name, runs in models.items()}
+
+
+def run_benchmark(config: BenchmarkConfig, log: Any = None, out: Path | None = None,
+                  learned: dict[str, list[PolicyTuner]] | None = None) -> dict[str, Any]:
+    """Evaluate every tuner on both splits; returns the JSON document (rows, comparisons, details).
+    `learned`: the tuners of `load_learned_tuners(config)`, if loaded already."""
+    say = log or (lambda message: None)
+    it = config.iterations
+    splits = {"test": config.test_scenarios, "paper": config.paper_episodes}
+    # Every learned tuner is loaded first: a bad policy folder fails now, not after the rules have run.
+    policies = load_learned_tuners(config, say) if learned is None else learned
+    models = {name: [str(run) for run in runs] for name, runs in learned_models(config).items()}
     say(f"benchmark: best constant by grid search on train ({config.best_constant_episodes} scenarios)")
     best = best_constant(config.best_constant_episodes, seed=0, iterations=it, cache=config.best_constant_cache,
                          write_to=None if out is None else Path(out) / "best_constant.json")
@@ -216,7 +225,7 @@ def run_benchmark(config: BenchmarkConfig, log: Any = None, out: Path | None = N
     return {"rows": rows, "comparisons": comparisons, "best_constant": best["best"],
             "config": {"test_scenarios": config.test_scenarios, "paper_episodes": config.paper_episodes,
                        "seed": config.seed, "iterations": it,
-                       "models": {k: [str(p) for p in v] for k, v in models.items()}},
+                       "models": models},
             "_curves": curves, "_schedules": schedules}
 
 

@@ -129,9 +129,9 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
                                    "seed": args.seed, "policies": args.policies and Path(args.policies),
                                    "max_seeds": args.max_seeds}.items() if v is not None}
     config = make(**overrides, rules_only=args.rules_only, trust_pickle=args.trust_pickle)
-    benchmark.learned_models(config)  # a missing policies folder is an error now, not after the rules ran
+    learned = benchmark.load_learned_tuners(config, log=_log)  # bad or missing policies: an error now
     out = _prepare_out(args.out)
-    document = benchmark.write_outputs(benchmark.run_benchmark(config, log=_log, out=out), out)
+    document = benchmark.write_outputs(benchmark.run_benchmark(config, log=_log, out=out, learned=learned), out)
     _log(f"benchmark: wrote {args.out}/benchmark.json, .md, .csv and {len(document['figures'])} figures")
     _emit(args, document, benchmark.markdown(document))
     return 0
