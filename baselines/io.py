@@ -178,7 +178,10 @@ def check_writable(folder: str | os.PathLike) -> Path:
     """Create `folder` if needed and check that a file can be written in it, before hours of work
     are spent on results that could not be saved; raises OSError naming the folder."""
     folder = Path(folder)
-    with atomic_path(folder / ".write-check") as tmp:
-        tmp.write_text("")
-    (folder / ".write-check").unlink(missing_ok=True)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as exc:
+        raise type(exc)(exc.errno, f"cannot write to {folder}: {exc.strerror or exc}") from exc
     return folder

@@ -319,7 +319,7 @@ def _load_weights(path: Path, what: str) -> Any:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise PolicyFormatError(f"{path}: refused, it holds more than tensors ({first})") from None
     except Exception as exc:  # truncated or not a torch file at all: torch raises many kinds
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        first = str(exc).strip().splitlines()[0].split(". ")[0] if str(exc).strip() else type(exc).__name__
         raise PolicyFormatError(f"{path}: not a readable weights file ({first})") from None
 
 

@@ -473,7 +473,10 @@ def train(config: TrainConfig, resume: bool = False, progress_bar: bool = True, 
     restoring = stored is not None and bool(checkpoint_folders(out))
     if stored is not None and not restoring:
         print(f"train: {out} holds a run with no checkpoint yet; starting it afresh", file=sys.stderr)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise type(exc)(exc.errno, f"cannot create the run folder {out}: {exc.strerror or exc}") from exc
     write_json(out / "config.json", {**asdict(config), "versions": _versions()})
     algo_cls = algorithms()[config.algo]
     policy, algo_kwargs, normalize = _algo_kwargs(config.hyperparams)
