@@ -275,7 +275,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = add("convert", help="convert a stable-baselines3 run (model.zip, vecnormalize.pkl) to the safe format")
     p.add_argument("run", help="run folder with model.zip, vecnormalize.pkl and config.json (or a model .zip)")
-    p.add_argument("--out", default=None, help="folder for policy.json, policy.pt, vecnormalize.json (default: the run's)")
+    p.add_argument("--out", default=None,
+                   help="folder for policy.json, policy.pt, vecnormalize.json (default: the run's)")
     p.add_argument("--trust-pickle", action="store_true",
                    help="required: converting reads the pickles, which runs any code they hold")
     p.add_argument("--json", action="store_true")

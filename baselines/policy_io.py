@@ -107,7 +107,7 @@ def _encode(value: Any, where: str) -> Any:
                             "shape": list(value.shape), "dtype": str(value.dtype)}}
     if isinstance(value, type):
         name = f"{value.__module__}:{value.__qualname__}"
-        if not value.__module__.startswith(CLASS_MODULES) or not _resolve_class(name, where) is value:
+        if not value.__module__.startswith(CLASS_MODULES) or _resolve_class(name, where) is not value:
             raise ValueError(f"{where}: class {name} is not from {CLASS_MODULES}, so it cannot be stored safely")
         return {"__class__": name}
     raise ValueError(f"{where}: cannot store a {type(value).__name__} in {POLICY_JSON}")
@@ -168,8 +168,8 @@ def normalizer_state(venv: Any) -> dict[str, Any]:
         raise ValueError("VecNormalize over dict observations is not supported")
 
     def rms(r: Any) -> dict[str, Any]:
-        return {"mean": np.asarray(r.mean, dtype=np.float64).tolist(), "var": np.asarray(r.var, dtype=np.float64).tolist(),
-                "count": float(r.count)}
+        return {"mean": np.asarray(r.mean, dtype=np.float64).tolist(),
+                "var": np.asarray(r.var, dtype=np.float64).tolist(), "count": float(r.count)}
 
     return {"format": NORMALIZER_FORMAT, "version": VERSION, "norm_obs": bool(venv.norm_obs),
             "norm_reward": bool(venv.norm_reward), "clip_obs": float(venv.clip_obs),
@@ -325,7 +325,7 @@ def _load_weights(path: Path, what: str) -> Any:
 
 def _read_document(path: Path, fmt: str) -> dict[str, Any]:
     try:
-        document = read_json(path, what=fmt)
+        document = read_json(path, what=f"{fmt} file")
     except FileNotFoundError as exc:
         raise PolicyFormatError(str(exc.strerror)) from None
     except ValueError as exc:
@@ -537,6 +537,10 @@ def read_training_state(folder: Path) -> dict[str, Any]:
     PolicyFormatError naming the file when any part is missing or unreadable."""
     folder = Path(folder)
     document = _read_document(folder / TRAINING_JSON, TRAINING_FORMAT)
+    for key in ("num_timesteps", "n_updates", "episode_num"):
+        if isinstance(document.get(key), bool) or not isinstance(document.get(key), int) or document[key] < 0:
+            raise PolicyFormatError(f"{folder / TRAINING_JSON}: {key} must be a whole number >= 0, "
+                                    f"got {document.get(key)!r}")
     policy_document = _read_document(folder / POLICY_JSON, POLICY_FORMAT)
     state: dict[str, Any] = {"document": document, "policy_document": policy_document, "folder": folder,
                              "policy": _load_weights(folder / POLICY_WEIGHTS, "policy weights"),
@@ -552,7 +556,8 @@ def read_training_state(folder: Path) -> dict[str, Any]:
         except Exception as exc:
             raise PolicyFormatError(f"{path}: not a readable replay buffer ({exc})") from None
     extra = state["extra"]
-    if not (isinstance(extra, dict) and isinstance(extra.get("params"), dict) and isinstance(extra.get("variables"), dict)):
+    if not (isinstance(extra, dict) and isinstance(extra.get("params"), dict)
+            and isinstance(extra.get("variables"), dict)):
         raise PolicyFormatError(f"{folder / TRAINING_WEIGHTS}: not a training state")
     return state
 
@@ -582,9 +587,9 @@ def restore_training_state(model: Any, state: dict[str, Any]) -> None:
         raise PolicyFormatError(f"{folder}: the saved state does not fit the model ({first})") from None
     if state["replay"] is not None:
         _restore_replay(model.replay_buffer, state["replay"], folder / REPLAY_BUFFER)
-    model.num_timesteps = int(document["num_timesteps"])
-    model._n_updates = int(document.get("n_updates", 0))
-    model._episode_num = int(document.get("episode_num", 0))
+    model.num_timesteps = document["num_timesteps"]
+    model._n_updates = document["n_updates"]
+    model._episode_num = document["episode_num"]
 
 
 def _restore_replay(buffer: Any, data: dict[str, np.ndarray], where: Path) -> None:

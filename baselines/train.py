@@ -82,7 +82,8 @@ def load_hyperparams(algo: str, env_id: str, path: str | os.PathLike | None = No
         raise ValueError(f"{file} is not valid YAML ({' '.join(str(exc).split())})") from None
     key = env_id.split(":")[-1]
     if not isinstance(entries, dict) or not isinstance(entries.get(key), dict):
-        raise ValueError(f"{file} has no entry for {key!r}; it has {sorted(entries) if isinstance(entries, dict) else []}")
+        known = sorted(entries) if isinstance(entries, dict) else []
+        raise ValueError(f"{file} has no entry for {key!r}; it has {known}")
     return dict(entries[key])
 
 

@@ -20,7 +20,6 @@ or the path of a trained policy (a run or policy folder; a stable-baselines3 .zi
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path

@@ -56,9 +56,9 @@ Episode end
     The episode is also *terminated* when the pass is lost: a non-finite state, error or reward
     (an unstable vehicle, an absurd script) or a position error at the observation's bound
     (20 m). That step's observation is finite and inside the space (as every observation is:
-    non-finite entries are 0, the rest clipped), ``info["reason"]`` says why, and its reward is the worst the rest of the
-    pass could have given, the bound's cost for every period left, so that losing the vehicle
-    never pays.
+    non-finite entries are 0, the rest clipped), ``info["reason"]`` says why, and its reward is
+    the worst the rest of the pass could have given, the bound's cost for every period left, so
+    that losing the vehicle never pays.
 
 Scenarios
     ``gymnasium.make("ODV-ZPath-v0", split="paper", scenario=None, script=None, config=None)``:

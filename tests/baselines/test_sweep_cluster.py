@@ -20,7 +20,7 @@ pytest.importorskip("stable_baselines3")
 ray = pytest.importorskip("ray")
 pytest.importorskip("ray.tune")
 
-from baselines import cli, sweep, train  # noqa: E402
+from baselines import cli, train  # noqa: E402
 
 pytestmark = pytest.mark.cluster
 
