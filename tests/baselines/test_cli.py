@@ -86,10 +86,13 @@ def test_benchmark_without_its_policies_is_an_error_unless_rules_only(tmp_path, 
     assert not (tmp_path / "b").exists()
 
     out = tmp_path / "rules"
+    out.mkdir()
+    stale = out / ".benchmark.json.4194304.abcd1234.partial.json"  # a dead writer's: no pid is above 2**22
+    stale.write_text("{")
     code = cli.main(["benchmark", "--rules-only", "--scenarios", "1", "--paper-episodes", "1", "--out", str(out),
                      "--json"])
     captured = capsys.readouterr()
-    assert code == 0
+    assert code == 0 and not stale.exists()
     document = strict_loads(captured.out)
     assert {r["tuner"] for r in document["rows"]} == {"pi-only", "pi-ff", "paper", "adaptive", "design",
                                                       "best-constant", "p-type"}
