@@ -77,8 +77,12 @@ class PassMetrics:
 
 
 def pass_metrics(error: ArrayLike) -> PassMetrics:
-    """σ, RMS and max |e| of the error of one pass (time on axis 0)."""
-    return PassMetrics(sigma=sigma(error), rms=rms(error), max_abs=max_abs(error))
+    """σ, RMS and max |e| of the error of one pass (time on axis 0).
+
+    An exploding pass gives inf (or NaN) quietly: that is a divergence for the caller to see, not a
+    warning to print."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        return PassMetrics(sigma=sigma(error), rms=rms(error), max_abs=max_abs(error))
 
 
 def _curve(curve: ArrayLike) -> np.ndarray:

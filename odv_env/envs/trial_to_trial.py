@@ -169,7 +169,8 @@ class TrialToTrialCore:
         if self._done:
             raise RuntimeError("the episode is over (or reset() was never called): call reset() first")
         settings = self._fit_to_path(self.action_to_settings(action))
-        record = self._learner.step(self.history, self._trial, settings)
+        # a failed iteration 0 still gets this step (so the episode ends as any diverged one does)
+        record = None if self.history.diverged else self._learner.step(self.history, self._trial, settings)
         i = self.iteration + 1
         diverged, reason = self.history.diverged, self.history.reason
         self.iteration = i
