@@ -288,6 +288,10 @@ class TrialToTrialCore:
     def _update_features(self, u_fb: np.ndarray, u_ff: np.ndarray) -> None:
         if not (np.all(np.isfinite(u_fb)) and np.all(np.isfinite(u_ff))):
             return  # keep the last finite values
+        with np.errstate(over="ignore", invalid="ignore"):  # a huge but finite pass: clipped in the observation
+            self._spectral_features(u_fb, u_ff)
+
+    def _spectral_features(self, u_fb: np.ndarray, u_ff: np.ndarray) -> None:
         a = self.n_axes
         omega = ilc.dominant_frequency(u_fb, self.dt, pad_factor=_DFT_PAD) if u_fb.shape[0] >= 3 else np.zeros(a)
         self._features[:a] = np.where(np.isfinite(omega), omega, 0.0)
@@ -298,7 +302,9 @@ class TrialToTrialCore:
         high = _above(nfft, self.dt, self.high_frequency_hz)
         total = power.sum(axis=1)
         with np.errstate(invalid="ignore", divide="ignore"):
-            self._features[a:] = np.where(total > 0, power[:, high].sum(axis=1) / total, 0.0)
+            share = np.where(total > 0, power[:, high].sum(axis=1) / total, 0.0)
+        self._features[:a] = np.where(np.isfinite(self._features[:a]), self._features[:a], 0.0)
+        self._features[a:] = np.where(np.isfinite(share), share, 0.0)
 
     def _observation(self, sigma: np.ndarray, previous: np.ndarray) -> np.ndarray:
         log_s = np.log(sigma)
