@@ -8,6 +8,7 @@ The reproduction, the trial-to-trial environment and the benchmark all run passe
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from typing import TYPE_CHECKING
@@ -20,6 +21,14 @@ from .simulator import PassResult, TrajectoryLike, simulate_pass
 
 if TYPE_CHECKING:
     import ilc
+
+
+AXES = ("x", "y", "theta_deg")
+"""The ILC's axes as its environments report them (info["sigma"] keys): x, y in m, theta in degrees."""
+INFO_SCALE = (1.0, 1.0, 180.0 / math.pi)
+"""From σ's units (m, m, rad) to the reported ones (Table 1's: m, m, degrees)."""
+MAX_POSITION_ERROR_M = 5.0
+"""A pass whose x or y error exceeds this has diverged (the trial-to-trial environments' rule)."""
 
 
 @dataclass

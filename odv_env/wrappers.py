@@ -60,7 +60,7 @@ _DEFAULTS: dict[str, Any] = {"info_scale": 1.0, "sigma_max": 1e3, "max_abs_error
                              "feedforward_scale": 1.0}
 
 
-class TrialToTrial(TrialToTrialCore, gym.Wrapper):
+class TrialToTrial(TrialToTrialCore, gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Trial-to-trial ILC tuning over a per-pass environment ``env`` (see the module docstring)."""
 
     def __init__(self, env: gym.Env, *, iterations: int = ITERATIONS, per_axis: bool = False,
@@ -73,6 +73,13 @@ class TrialToTrial(TrialToTrialCore, gym.Wrapper):
                  sigma_max: float | Sequence[float] | None = None,
                  max_abs_error: float | Sequence[float] | None = None, dt: float | None = None,
                  feedforward_scale: float | Sequence[float] | None = None) -> None:
+        # recorded so that gymnasium can rebuild the wrapper from the env's spec (check_env, make)
+        gym.utils.RecordConstructorArgs.__init__(
+            self, iterations=iterations, per_axis=per_axis, learn_advance=learn_advance, advance=advance,
+            filter=filter, passes=passes, gamma_range=gamma_range, t_l_range=t_l_range, advance_range=advance_range,
+            high_frequency_hz=high_frequency_hz, divergence_factor=divergence_factor, update=update,
+            constraint=constraint, axes=axes, info_scale=info_scale, sigma_max=sigma_max,
+            max_abs_error=max_abs_error, dt=dt, feedforward_scale=feedforward_scale)
         gym.Wrapper.__init__(self, env)
         inner = env.action_space
         if not (isinstance(inner, spaces.Box) and len(inner.shape) == 1 and np.all(np.isfinite(inner.low))

@@ -9,9 +9,10 @@ pass stepped through with some u_ff gives bit for bit the numbers of the whole-p
 
 Action space
     ``Box(-1, 1, (3,), float32)``: u_ff of this period = action * ``action_limits``, i.e. at most
-    (1.5 m/s, 1.5 m/s, 1.0 rad/s) by default (inertial x-dot, y-dot, theta-dot). The limits cover
-    the reference velocities of the path families (<= 1.35 m/s) with room for corrections.
-    A NaN, infinite or out-of-range action raises ``ValueError`` naming the action.
+    (2 m/s, 2 m/s, 2.35 rad/s) by default (inertial x-dot, y-dot, theta-dot): the default vehicle's
+    feedforward bounds (``odv_env.feedforward_bounds``), so an action can command any feedforward
+    the vehicle can realise -- the reference velocities of the path families (<= 1.6 m/s) with
+    room for corrections. A NaN, infinite or out-of-range action raises ``ValueError`` naming it.
 
 Observation space
     ``Box(low, high, (12 + 3 * len(preview_steps),), float32)``, physical units, in this order:
@@ -68,10 +69,20 @@ Scenarios
     takes the same four keys for that episode only; an options ``split`` without ``scenario``
     draws from that split.
 
+Trials (the per-pass protocol of ``odv_env.wrappers.TrialToTrial``)
+    ``reset(options={"trial": 0, ...})`` starts a trial sequence (the scenario as usual) and
+    ``reset(options={"trial": i})`` replays the same path and vehicle as its trial i: the sensor
+    noise of pass i is ``default_rng([noise_seed, i])``, as ``odv_env.Trial`` (and so
+    ``ODV-ZPathILC-v0``) draws it. ``trial_protocol()`` and ``feedforward_bounds()`` tell the wrapper
+    the axes, units and limits; ``TrialToTrial(gymnasium.make("ODV-ZPath-v0"))`` then gives the σ
+    sequence of ``ODV-ZPathILC-v0`` (``tests/odv_env/test_wrappers.py``).
+
 info
-    ``"error"``: the per-axis measured error of the period (float64 (3,)), ``"t"``: its time [s];
-    reset's info also has ``"noise_seed"`` and ``"scenario"`` (its name); a step that loses the
-    pass adds ``"reason"``.
+    ``"error"``: the per-axis measured error of the period (float64 (3,)), ``"u_fb"``: the PI
+    output of the period (float64 (3,), m/s, m/s, rad/s), ``"saturated"``: the wheel movement
+    routine had to desaturate the period's command (bool), ``"t"``: its time [s]; reset's info
+    also has ``"noise_seed"`` and ``"scenario"`` (its name); a step that loses the pass adds
+    ``"reason"``.
 
 Rendering
     ``render_mode="rgb_array"`` (matplotlib Agg, no screen) or ``"human"`` (a pyplot window, drawn
@@ -93,12 +104,16 @@ from ..params import SimConfig
 from ..render import RENDER_MODES, PassRenderer
 from ..scenarios import SPLITS, Scenario, episode_scenario
 from ..simulator import PassResult, PassStepper
+from ..trial import AXES, INFO_SCALE, MAX_POSITION_ERROR_M, feedforward_bounds
 
 __all__ = ["ZPathEnv", "ACTION_LIMITS", "ERROR_SCALE", "PREVIEW_STEPS", "VELOCITY_WINDOW"]
 
 # Defaults, in one place.
-ACTION_LIMITS = (1.5, 1.5, 1.0)
-"""|u_ff| at action +-1: m/s, m/s, rad/s."""
+ACTION_LIMITS = tuple(feedforward_bounds(SimConfig()).upper)
+"""|u_ff| at action +-1: m/s, m/s, rad/s -- the default vehicle's feedforward bounds (2 m/s, 2 m/s,
+2.35 rad/s: its wheel speed limit, and that over its wheels' radius), so an action can command any
+feedforward the vehicle can realise, and the trial-to-trial wrapper can replay what the
+constrained update learns."""
 ERROR_SCALE = (0.1, 0.1, math.radians(1.0))
 """Reward scales: an error of this size on one axis costs 1 per step (m, m, rad)."""
 PREVIEW_STEPS = (0, 20, 50)
@@ -213,11 +228,24 @@ class ZPathEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
         super().reset(seed=seed)
-        self.scenario = episode_scenario(self.split, self._scenario, self._script, self._config, options,
-                                         self.np_random)
-        self.trajectory = self.scenario.trajectory()
-        self.noise_seed = int(self.np_random.integers(2**63 - 1))
-        self._stepper = PassStepper(self.trajectory, self.scenario.config, seed=self.noise_seed)
+        options = dict(options or {})
+        trial = options.pop("trial", None)
+        if trial is not None and not (isinstance(trial, (int, np.integer)) and trial >= 0):
+            raise ValueError(f"reset option 'trial' must be an int >= 0, got {trial!r}")
+        if trial is None or trial == 0:
+            self.scenario = episode_scenario(self.split, self._scenario, self._script, self._config, options,
+                                             self.np_random)
+            self.trajectory = self.scenario.trajectory()
+            self.noise_seed = int(self.np_random.integers(2**63 - 1))
+        elif self.scenario is None:
+            raise ValueError(f"reset option trial={trial} repeats the last episode's path, but there is none: "
+                             "start with trial=0")
+        elif options:
+            raise ValueError(f"reset option trial={trial} repeats the last episode's path; it takes no other "
+                             f"options, got {sorted(options)}")
+        # trial i of a trial sequence: pass i of odv_env.Trial's noise, as ODV-ZPathILC-v0 draws it
+        noise_seed = self.noise_seed if trial is None else [self.noise_seed, int(trial)]
+        self._stepper = PassStepper(self.trajectory, self.scenario.config, seed=noise_seed)
         self._arrays = self._stepper.kernel_arrays()
         self._k = 0
         self._n = self._stepper.n
@@ -242,7 +270,8 @@ class ZPathEnv(gym.Env[np.ndarray, np.ndarray]):
                          self._weights, self._low, self._high, obs, err)
         self._k = self._stepper.k = k + 1
         terminated = self._k >= self._n
-        info = {"error": err, "t": k * self._dt}
+        info = {"error": err, "u_fb": self._arrays[12][k].copy(), "saturated": bool(self._arrays[16][k] & kernel.SAT_WHEEL_SPEED),
+                "t": k * self._dt}
         if not reward > self._lost_below:  # cheap: a lost pass costs at least this (NaN fails it too)
             reason = self._lost(reward, err)
             if reason:
@@ -269,6 +298,18 @@ class ZPathEnv(gym.Env[np.ndarray, np.ndarray]):
             self._renderer.close()
 
     # ------------------------------------------------------------------ helpers
+
+    def trial_protocol(self) -> dict[str, Any]:
+        """What ``odv_env.wrappers.TrialToTrial`` needs to know of these passes (see there)."""
+        return {"axes": AXES, "info_scale": INFO_SCALE, "dt": 0.01, "feedforward_scale": tuple(self.action_limits),
+                "sigma_max": (MAX_POSITION_ERROR_M, MAX_POSITION_ERROR_M, math.pi),
+                "max_abs_error": (MAX_POSITION_ERROR_M, MAX_POSITION_ERROR_M, math.inf)}
+
+    def feedforward_bounds(self) -> Any:
+        """The feedforward this episode's vehicle can realise (``odv_env.feedforward_bounds``)."""
+        if self.scenario is None:
+            raise RuntimeError("call reset() first: the bounds follow the episode's vehicle")
+        return feedforward_bounds(self.scenario.config)
 
     def _lost(self, reward: float, err: np.ndarray) -> str:
         """Why the pass is lost after this period ("" while it is not)."""

@@ -121,19 +121,13 @@ from ..params import SimConfig
 from ..render import RENDER_MODES, PassRenderer
 from ..scenarios import SPLITS, Scenario, episode_scenario
 from ..simulator import PassResult
-from ..trial import Trial, feedforward_bounds
+from ..trial import AXES, INFO_SCALE, MAX_POSITION_ERROR_M, Trial, feedforward_bounds
 from .trial_to_trial import (ADVANCE_RANGE, DIVERGENCE_FACTOR, FILTER, GAMMA_RANGE, HIGH_FREQUENCY_HZ, ITERATIONS,
                              PAPER_ADVANCE, T_L_RANGE_S, UPDATES, TrialToTrialCore)
 
 __all__ = ["ZPathILCEnv", "GAMMA_RANGE", "T_L_RANGE_S", "ADVANCE_RANGE", "PAPER_ADVANCE", "ITERATIONS",
            "DIVERGENCE_FACTOR", "UPDATES", "FILTER", "MAX_POSITION_ERROR_M", "AXES", "INFO_SCALE"]
 
-MAX_POSITION_ERROR_M = 5.0
-"""A pass whose x or y error exceeds this has diverged."""
-AXES = ("x", "y", "theta_deg")
-"""info["sigma"] keys: x and y in m, theta in degrees (Table 1's units)."""
-INFO_SCALE = (1.0, 1.0, 180.0 / math.pi)
-"""From σ's units (m, m, rad) to info["sigma"]'s."""
 
 
 class ZPathILCEnv(TrialToTrialCore, gym.Env[np.ndarray, np.ndarray]):

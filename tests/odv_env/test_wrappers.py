@@ -109,3 +109,29 @@ def test_a_trial_that_runs_longer_than_the_first_is_refused():
     env.reset(seed=0)
     with pytest.raises(ValueError, match="ran longer"):
         env.step(env.settings_to_action(0.5, 0.05))
+
+
+@pytest.mark.parametrize("update", ["constrained", "paper"])
+def test_wrapping_odv_zpath_gives_the_fast_paths_sigma_sequence(update):
+    """ODV-ZPathILC-v0 is TrialToTrial(ODV-ZPath-v0): same seed and settings, same σ (to 1e-9)."""
+    k = 3
+    fast = gym.make("ODV-ZPathILC-v0", iterations=k, update=update)
+    slow = TrialToTrial(gym.make("ODV-ZPath-v0"), iterations=k, update=update)
+    assert slow.observation_space == fast.observation_space and slow.action_space == fast.action_space
+    obs_f, info_f = fast.reset(seed=5)
+    obs_s, info_s = slow.reset(seed=5)
+    assert info_s == info_f
+    for i in range(k):
+        action = fast.unwrapped.settings_to_action(0.5 if i == 0 else 0.25, 0.295)
+        out_f, out_s = fast.step(action), slow.step(action)
+        np.testing.assert_allclose(out_s[0], out_f[0], rtol=1e-6, atol=1e-6)  # float32 observations
+        assert out_s[1] == pytest.approx(out_f[1], rel=1e-9, abs=1e-12)
+        assert out_s[2:4] == out_f[2:4]
+    np.testing.assert_allclose(slow.history.sigma, fast.unwrapped.history.sigma, rtol=1e-9, atol=0)
+    np.testing.assert_allclose(slow.history[-1].u_ff, fast.unwrapped.history[-1].u_ff, rtol=0, atol=1e-9)
+
+
+def test_check_env_passes_on_the_wrapped_odv_zpath():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(TrialToTrial(gym.make("ODV-ZPath-v0", split="test"), iterations=2), skip_render_check=True)
