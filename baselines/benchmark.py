@@ -33,7 +33,8 @@ import ilc
 import odv_env
 
 from . import plots
-from .evaluate import ENV_ID, ITERATIONS, Episode, best_constant, evaluate, scenario_indices, summarise
+from .evaluate import (ENV_ID, ITERATIONS, EnvFactory, Episode, best_constant, env_factory, evaluate, scenario_indices,
+                       summarise)
 from .io import write_json, write_text
 from .tuners import PolicyTuner, make_schedule_tuner
 
@@ -58,6 +59,10 @@ class BenchmarkConfig:
     """Benchmark the rule-based tuners alone; otherwise a learned tuner must be found in `policies`."""
     trust_pickle: bool = False
     """Also load stable-baselines3's pickle-based runs (model.zip): only for runs you trust."""
+    env: str | None = None
+    """Another trial-to-trial environment (`baselines.evaluate.env_factory` spec) instead of the
+    vehicle's: one split, "custom", of `test_scenarios` episodes (reset seeds from `seed`), the best
+    constant searched on the same environment with seeds from 0 (disjoint), no pi-ff row."""
 
     def __post_init__(self) -> None:
         for name in ("test_scenarios", "paper_episodes", "iterations", "best_constant_episodes"):
@@ -93,10 +98,11 @@ def pi_ff_episode(split: str, scenario: int, seed: int, iterations: int) -> Epis
     return Episode("pi-ff", split, scenario, seed, rows)
 
 
-def pi_only_episodes(split: str, episodes: int, seed: int, iterations: int) -> list[Episode]:
+def pi_only_episodes(split: str, episodes: int, seed: int, iterations: int,
+                     factory: EnvFactory | None = None) -> list[Episode]:
     tuner = make_schedule_tuner("constant:0,0")
     tuner.name = "pi-only"
-    return evaluate(tuner, split, episodes, seed, iterations)
+    return evaluate(tuner, split, episodes, seed, iterations, factory)
 
 
 def learned_models(config: BenchmarkConfig) -> dict[str, list[Path]]:
@@ -190,26 +196,27 @@ def run_benchmark(config: BenchmarkConfig, log: Any = None, out: Path | None = N
     `learned`: the tuners of `load_learned_tuners(config)`, if loaded already."""
     say = log or (lambda message: None)
     it = config.iterations
-    splits = {"test": config.test_scenarios, "paper": config.paper_episodes}
+    factory = env_factory(config.env) if config.env is not None else None
+    splits = {"custom": config.test_scenarios} if factory else {"test": config.test_scenarios,
+                                                                 "paper": config.paper_episodes}
     # Every learned tuner is loaded first: a bad policy folder fails now, not after the rules have run.
     policies = load_learned_tuners(config, say) if learned is None else learned
     models = {name: [str(run) for run in runs] for name, runs in learned_models(config).items()}
     say(f"benchmark: best constant by grid search on train ({config.best_constant_episodes} scenarios)")
     best = best_constant(config.best_constant_episodes, seed=0, iterations=it, cache=config.best_constant_cache,
-                         write_to=None if out is None else Path(out) / "best_constant.json")
+                         write_to=None if out is None else Path(out) / "best_constant.json", factory=factory)
     best_pair = (best["best"]["gamma"], best["best"]["t_l"])
     rows, comparisons, curves, schedules = [], [], {}, {}
     for split, count in splits.items():
         say(f"benchmark: {split} split, {count} episodes per tuner")
-        results: dict[str, Any] = {
-            "pi-only": pi_only_episodes(split, count, config.seed, it),
-            "pi-ff": [pi_ff_episode(split, index, config.seed + e, it)
-                      for e, index in enumerate(scenario_indices(split, count))],
-        }
+        results: dict[str, Any] = {"pi-only": pi_only_episodes(split, count, config.seed, it, factory)}
+        if factory is None:  # the computed-torque feedforward is the vehicle's
+            results["pi-ff"] = [pi_ff_episode(split, index, config.seed + e, it)
+                                for e, index in enumerate(scenario_indices(split, count))]
         for name in RULES:
-            results[name] = evaluate(make_schedule_tuner(name, best_pair), split, count, config.seed, it)
+            results[name] = evaluate(make_schedule_tuner(name, best_pair), split, count, config.seed, it, factory)
         for name, tuners in policies.items():
-            results[name] = [evaluate(tuner, split, count, config.seed, it) for tuner in tuners]
+            results[name] = [evaluate(tuner, split, count, config.seed, it, factory) for tuner in tuners]
         for name, result in results.items():
             learned = name.startswith("rl-")
             episodes = [e for eps in result for e in eps] if learned else result
@@ -277,7 +284,7 @@ def write_outputs(document: dict[str, Any], out: Path) -> dict[str, Any]:
     out = Path(out)
     curves, schedules = document.pop("_curves"), document.pop("_schedules")
     figures = []
-    for split in ("test", "paper"):
+    for split in dict.fromkeys(s for s, _ in curves):  # the splits the benchmark ran, in its order
         split_curves = {name: c for (s, name), c in curves.items() if s == split}
         figures.append(plots.ratio_curves(out / f"learning_curves_{split}.png", split_curves,
                                           f"Learning curves, {split} split (mean over episodes)"))

@@ -105,11 +105,13 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         best = (best_result["best"]["gamma"], best_result["best"]["t_l"])
     tuner = tuners.make_tuner(args.tuner, best, trust_pickle=args.trust_pickle)
     _log(f"evaluate: {tuner.name} on {args.split}, {args.episodes} episodes, seed {args.seed}")
-    episodes = evaluate.evaluate(tuner, args.split, args.episodes, args.seed, args.iterations)
+    factory = evaluate.env_factory(args.env) if args.env else None
+    split = args.split if factory is None else "custom"
+    episodes = evaluate.evaluate(tuner, split, args.episodes, args.seed, args.iterations, factory)
     summary = evaluate.summarise(episodes, args.iterations)
-    document = {"tuner": tuner.name, "split": args.split, **summary,
+    document = {"tuner": tuner.name, "split": split, **({"env": args.env} if args.env else {}), **summary,
                 "episodes": evaluate.episodes_to_json(episodes)}
-    lines = [f"{tuner.name} on {args.split} ({args.episodes} episodes, {args.iterations} iterations):"]
+    lines = [f"{tuner.name} on {args.env or args.split} ({args.episodes} episodes, {args.iterations} iterations):"]
     for key in ("final_sigma", "auc", "iterations_to_half"):
         m = summary[key]
         lines.append(f"  {key:20s} {m['mean']:.4f}  95% CI [{m['ci95'][0]:.4f}, {m['ci95'][1]:.4f}]")
@@ -128,7 +130,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     overrides = {k: v for k, v in {"test_scenarios": args.scenarios, "paper_episodes": args.paper_episodes,
                                    "seed": args.seed, "policies": args.policies and Path(args.policies),
                                    "max_seeds": args.max_seeds}.items() if v is not None}
-    config = make(**overrides, rules_only=args.rules_only, trust_pickle=args.trust_pickle)
+    config = make(**overrides, rules_only=args.rules_only, trust_pickle=args.trust_pickle, env=args.env)
     learned = benchmark.load_learned_tuners(config, log=_log)  # bad or missing policies: an error now
     out = _prepare_out(args.out)
     document = benchmark.write_outputs(benchmark.run_benchmark(config, log=_log, out=out, learned=learned), out)
@@ -208,6 +210,11 @@ def _model_count(text: str) -> int:
     return _whole_number(text, 1, " (for the rule-based tuners alone use --rules-only)")
 
 
+ENV_HELP = ("another trial-to-trial environment instead of the vehicle's: a registered Gymnasium id, "
+            "MODULE:FACTORY or FILE.py:FACTORY (e.g. docs/examples/linear_plant.py:make); the factory takes "
+            "ODV-ZPathILC-v0's keyword arguments (odv_env.wrappers.TrialToTrial does)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="odv-ilc", description=__doc__.splitlines()[0])
     parser.add_argument("--debug", action="store_true", help="show the full traceback of an error")
@@ -252,6 +259,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tuner", required=True,
                    help="paper, adaptive, design, p-type, constant:GAMMA,T_L, best-constant, or a policy folder")
     p.add_argument("--split", default="test", choices=("paper", "train", "test"))
+    p.add_argument("--env", default=None, help=ENV_HELP + "; --split is then not used")
     p.add_argument("--episodes", type=_count, default=20)
     p.add_argument("--seed", type=_seed, default=1000, help="episode e uses reset(seed=seed + e)")
     p.add_argument("--iterations", type=_count, default=10, help="K, updates per episode")
@@ -262,6 +270,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = add("benchmark", help="rule-based against learned tuning, with 95 %% intervals")
     p.add_argument("--quick", action="store_true", help="5 test scenarios, 2 paper episodes, 2 seeds per algo")
+    p.add_argument("--env", default=None, help=ENV_HELP + "; its one split, custom, has --scenarios episodes")
     p.add_argument("--scenarios", type=_count, default=None, help="test scenarios (default 20)")
     p.add_argument("--paper-episodes", type=_count, default=None, help="paper-split episodes (default 5)")
     p.add_argument("--max-seeds", type=_model_count, default=None, help="models per algo (default all)")

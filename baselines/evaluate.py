@@ -12,11 +12,15 @@ a scenario's scale drops out), scored by `ilc.learning_curve_metrics` (the one d
 
 from __future__ import annotations
 
+import importlib
+import importlib.util
 import itertools
 import math
+import os
+import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import gymnasium as gym
 import numpy as np
@@ -62,16 +66,60 @@ class Episode:
 
 
 def _sigma_row(info: dict[str, Any]) -> list[float]:
-    s = info["sigma"]
-    return [s["x"], s["y"], s["theta_deg"]]
+    return [float(v) for v in info["sigma"].values()]  # the env's axes in its order (x, y, theta_deg here)
+
+
+EnvFactory = Callable[..., gym.Env]
+"""Makes a trial-to-trial environment from keyword arguments (``iterations`` and a tuner's env kwargs)."""
+
+
+def env_factory(spec: str) -> EnvFactory:
+    """The trial-to-trial environment a spec names, as a factory of keyword arguments.
+
+    ``spec`` is a registered Gymnasium id (``gymnasium.make(spec, **kwargs)``), ``module:callable``
+    (imported; the current directory is searched too) or ``path/to/file.py:callable``. The callable
+    takes the same keyword arguments as ``ODV-ZPathILC-v0`` (``odv_env.wrappers.TrialToTrial`` does)
+    and returns the environment; it decides its own scenarios, ``reset(seed=...)`` its noise.
+    """
+    if ":" not in spec:
+        if spec not in gym.registry:
+            raise ValueError(f"--env {spec!r}: not a registered Gymnasium id, nor MODULE:FACTORY or FILE.py:FACTORY")
+        return lambda **kwargs: gym.make(spec, **kwargs)
+    module_name, _, attr = spec.rpartition(":")
+    if module_name.endswith(".py"):
+        path = Path(module_name)
+        if not path.is_file():
+            raise FileNotFoundError(2, f"--env {spec!r}: no file {path}", str(path))
+        module_spec = importlib.util.spec_from_file_location(path.stem, path)
+        module = importlib.util.module_from_spec(module_spec)
+        module_spec.loader.exec_module(module)
+    else:
+        if os.getcwd() not in sys.path:
+            sys.path.insert(0, os.getcwd())
+        try:
+            module = importlib.import_module(module_name)
+        except ImportError as exc:
+            raise ValueError(f"--env {spec!r}: cannot import {module_name!r} ({exc})") from exc
+    factory = getattr(module, attr, None)
+    if not callable(factory):
+        raise ValueError(f"--env {spec!r}: {module_name} has no callable {attr!r}")
+    return factory
+
+
+def _make_env(split: str, scenario: int, iterations: int, kwargs: dict[str, Any],
+              factory: EnvFactory | None) -> gym.Env:
+    if factory is not None:  # another plant: it draws its own scenarios
+        return factory(iterations=iterations, **kwargs)
+    return gym.make(ENV_ID, split=split, scenario=scenario if split != "paper" else None, iterations=iterations,
+                    **kwargs)
 
 
 def run_episode(tuner: Tuner, split: str, scenario: int, seed: int, iterations: int = ITERATIONS,
-                env_kwargs: dict[str, Any] | None = None) -> Episode:
-    """Play one episode of the trial-to-trial environment with `tuner` choosing every update."""
+                env_kwargs: dict[str, Any] | None = None, factory: EnvFactory | None = None) -> Episode:
+    """Play one episode of the trial-to-trial environment with `tuner` choosing every update
+    (`ODV-ZPathILC-v0` on scenario `scenario` of `split`, or the environment `factory` makes)."""
     kwargs = {**tuner.env_kwargs, **(env_kwargs or {})}
-    env = gym.make(ENV_ID, split=split, scenario=scenario if split != "paper" else None, iterations=iterations,
-                   **kwargs)
+    env = _make_env(split, scenario, iterations, kwargs, factory)
     try:
         observation, info = env.reset(seed=seed)
         tuner.reset()
@@ -94,10 +142,12 @@ def scenario_indices(split: str, episodes: int) -> list[int]:
     return [0] * episodes if split == "paper" else list(range(episodes))
 
 
-def evaluate(tuner: Tuner, split: str, episodes: int, seed: int = 0, iterations: int = ITERATIONS) -> list[Episode]:
+def evaluate(tuner: Tuner, split: str, episodes: int, seed: int = 0, iterations: int = ITERATIONS,
+             factory: EnvFactory | None = None) -> list[Episode]:
     """`episodes` episodes: scenario e of the split (the paper split repeats its one scenario with
-    fresh noise), noise from reset(seed=seed + e)."""
-    return [run_episode(tuner, split, index, seed + e, iterations)
+    fresh noise), noise from reset(seed=seed + e). With `factory`, episode e is that environment's
+    reset(seed=seed + e) (`split` is then only a label)."""
+    return [run_episode(tuner, split, index, seed + e, iterations, factory=factory)
             for e, index in enumerate(scenario_indices(split, episodes))]
 
 
@@ -120,7 +170,7 @@ def summarise(episodes: Sequence[Episode], iterations: int = ITERATIONS) -> dict
 
 def best_constant(episodes: int = 8, seed: int = 0, iterations: int = ITERATIONS,
                   grid: dict[str, Sequence[float]] | None = None, cache: str | Path | None = None,
-                  write_to: str | Path | None = None) -> dict[str, Any]:
+                  write_to: str | Path | None = None, factory: EnvFactory | None = None) -> dict[str, Any]:
     """Grid search of a constant (γ, T_L) on the `train` split, scored by the mean AUC.
 
     Uses train scenarios 0..episodes-1 (never `test`). With `cache`, a previous result for the same
@@ -131,6 +181,8 @@ def best_constant(episodes: int = 8, seed: int = 0, iterations: int = ITERATIONS
     # the update the environment learns with is part of the key: a search on another update is stale
     key = {"grid": {k: list(v) for k, v in grid.items()}, "episodes": episodes, "seed": seed, "iterations": iterations,
            "update": UPDATES[0]}
+    if factory is not None:
+        cache = None  # the shipped cache is the vehicle's; another plant is searched afresh
     if cache is not None and Path(cache).exists():
         cached = read_json(cache, "best-constant cache")
         if isinstance(cached, dict) and cached.get("key") == key:
@@ -140,7 +192,7 @@ def best_constant(episodes: int = 8, seed: int = 0, iterations: int = ITERATIONS
     scores = []
     for gamma, t_l in itertools.product(grid["gamma"], grid["t_l"]):
         tuner = make_schedule_tuner(f"constant:{gamma},{t_l}")
-        summary = summarise(evaluate(tuner, "train", episodes, seed, iterations), iterations)
+        summary = summarise(evaluate(tuner, "train", episodes, seed, iterations, factory), iterations)
         scores.append({"gamma": gamma, "t_l": t_l, "auc": summary["auc"]["mean"],
                        "final_sigma": summary["final_sigma"]["mean"], "diverged_share": summary["diverged_share"]})
     # Divergence disqualifies; among the rest the lowest AUC wins.

@@ -135,3 +135,22 @@ def test_check_env_passes_on_the_wrapped_odv_zpath():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         check_env(TrialToTrial(gym.make("ODV-ZPath-v0", split="test"), iterations=2), skip_render_check=True)
+
+
+def test_evaluate_and_benchmark_take_another_plant(capsys, tmp_path):
+    import json
+
+    from baselines import benchmark, cli
+
+    spec = f"{EXAMPLE}:make"
+    assert cli.main(["evaluate", "--env", spec, "--tuner", "paper", "--episodes", "2", "--iterations", "3",
+                     "--json"]) == 0
+    document = json.loads(capsys.readouterr().out)
+    assert document["split"] == "custom" and document["env"] == spec and len(document["episodes"]) == 2
+    assert set(document["episodes"][0]["settings"][0]) >= {"gamma", "t_l"}
+    config = benchmark.BenchmarkConfig(test_scenarios=1, iterations=2, best_constant_episodes=1, rules_only=True,
+                                       env=spec)
+    result = benchmark.run_benchmark(config)
+    rows = {r["tuner"]: r for r in result["rows"]}
+    assert set(rows) == {"pi-only", *benchmark.RULES} and {r["split"] for r in rows.values()} == {"custom"}
+    assert rows["pi-only"]["final_sigma"]["mean"] == pytest.approx(1.0, abs=0.05)
