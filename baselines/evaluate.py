@@ -168,6 +168,19 @@ def summarise(episodes: Sequence[Episode], iterations: int = ITERATIONS) -> dict
     return out
 
 
+def code_fingerprint() -> str:
+    """A hash of the `odv_env` and `ilc` sources: what every simulated episode depends on."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    for package in (odv_env, ilc):
+        root = Path(package.__file__).parent
+        for path in sorted(root.rglob("*.py")):
+            digest.update(path.relative_to(root).as_posix().encode())
+            digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
 def best_constant(episodes: int = 8, seed: int = 0, iterations: int = ITERATIONS,
                   grid: dict[str, Sequence[float]] | None = None, cache: str | Path | None = None,
                   write_to: str | Path | None = None, factory: EnvFactory | None = None) -> dict[str, Any]:
@@ -178,9 +191,10 @@ def best_constant(episodes: int = 8, seed: int = 0, iterations: int = ITERATIONS
     `baselines/policies/best_constant.json`); the result is written to `write_to` if given.
     """
     grid = grid or BEST_CONSTANT_GRID
-    # the update the environment learns with is part of the key: a search on another update is stale
+    # the update the environment learns with, and the code of the model and the ILC, are part of the
+    # key: a search on another update, vehicle model or learning law is stale
     key = {"grid": {k: list(v) for k, v in grid.items()}, "episodes": episodes, "seed": seed, "iterations": iterations,
-           "update": UPDATES[0]}
+           "update": UPDATES[0], "code": code_fingerprint()}
     if factory is not None:
         cache = None  # the shipped cache is the vehicle's; another plant is searched afresh
     if cache is not None and Path(cache).exists():
