@@ -353,15 +353,29 @@ def save_checkpoint(model: Any, folder: Path, env_id: str, env_kwargs: dict[str,
     return {**document, "path": str(folder / str(steps))}
 
 
-def _close_quietly(venv: Any) -> None:
-    """Close a vector env; workers that are already gone (killed, interrupted) are not an error."""
+def _close_quietly(venv: Any, interrupted: bool = False) -> None:
+    """Close a vector env; workers that are already gone (killed, interrupted) are not an error.
+
+    After an interrupt, subprocess workers are terminated instead of asked to close: the
+    KeyboardInterrupt may have cut a message from a worker in half, and the close protocol would
+    then wait for the rest of it forever."""
+    base = venv
+    while hasattr(base, "venv"):
+        base = base.venv
+    processes = getattr(base, "processes", None)
+    if interrupted and processes:
+        for process in processes:
+            process.terminate()
+        for process in processes:
+            process.join(timeout=30)
+        for remote in getattr(base, "remotes", []):
+            remote.close()
+        base.closed = True
+        return
     try:
         venv.close()
     except (EOFError, OSError) as exc:
-        base = venv
-        while hasattr(base, "venv"):
-            base = base.venv
-        for process in getattr(base, "processes", []):
+        for process in processes or []:
             if process.is_alive():
                 process.terminate()
         print(f"train: environment workers had already stopped ({type(exc).__name__})", file=sys.stderr)
@@ -484,7 +498,7 @@ def train(config: TrainConfig, resume: bool = False, progress_bar: bool = True, 
 
     set_random_seed(config.seed)
     raw_venv = make_vec_env(config.env_id, config.n_envs, config.seed, config.env_kwargs, config.vec_env)
-    eval_env = None
+    eval_env, interrupted = None, False
     try:
         eval_env = make_vec_env(config.env_id, 1, config.seed + 10_000, config.eval_env_kwargs, "dummy")
         if normalize is not None:
@@ -510,14 +524,18 @@ def train(config: TrainConfig, resume: bool = False, progress_bar: bool = True, 
                 model.learn(remaining, callback=_callbacks(config, out, eval_env, start_steps) + list(callbacks),
                             progress_bar=progress_bar, reset_num_timesteps=not restoring, tb_log_name=config.algo)
         except KeyboardInterrupt:
+            interrupted = True
             save_checkpoint(model, out / CHECKPOINTS, config.env_id, config.env_kwargs)
             print(f"train: interrupted at step {model.num_timesteps}; checkpoint saved, --resume continues",
                   file=sys.stderr)
             raise
+    except KeyboardInterrupt:
+        interrupted = True  # while the envs or the model were being made
+        raise
     finally:
-        _close_quietly(raw_venv)
+        _close_quietly(raw_venv, interrupted)
         if eval_env is not None:
-            _close_quietly(eval_env)
+            _close_quietly(eval_env, interrupted)
     elapsed = time.perf_counter() - start
     policy_io.save_policy(model, out, config.env_id, config.env_kwargs)
     save_checkpoint(model, out / CHECKPOINTS, config.env_id, config.env_kwargs)

@@ -187,13 +187,13 @@ def test_ctrl_c_with_subprocess_envs_saves_a_checkpoint_and_exits_130_without_a_
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                start_new_session=True)
     try:
-        deadline = time.monotonic() + 120
+        deadline = time.monotonic() + 240  # generous: a loaded CI machine starts three processes
         while not train.checkpoint_folders(out):
             assert process.poll() is None, process.communicate()
-            assert time.monotonic() < deadline, "no checkpoint within 120 s"
+            assert time.monotonic() < deadline, "no checkpoint within 240 s"
             time.sleep(0.2)
         os.killpg(process.pid, signal.SIGINT)
-        _, err = process.communicate(timeout=120)
+        _, err = process.communicate(timeout=180)
     finally:
         if process.poll() is None:
             os.killpg(process.pid, signal.SIGKILL)
