@@ -1,10 +1,12 @@
 """The vehicle's equations: one numba kernel that advances the closed loop by whole control periods.
 
 Everything physical and every controller lives here, once: the wheel movement routine (inverse
-kinematics, shortest-turn steering, desaturation), the wheel PID loops, the slip-force rigid-body
-dynamics and the paper's outer PI loop with its feedforward summing point (Fig. 4). The whole-pass
-simulator, the batched simulator and the step-by-step interface all call `advance`, so stepping
-through a pass gives bit-for-bit the numbers of the whole pass.
+kinematics, shortest-turn steering, desaturation), the sampled wheel PID loops, the motors'
+torque-speed limits, the tyres (slip forces on the friction ellipse with load transfer, scrub
+torque), the rigid-body dynamics of the chassis and its steering assemblies, and the paper's outer
+PI loop with its feedforward summing point (Fig. 4). The whole-pass simulator, the batched simulator
+and the step-by-step interface all call `advance`, so stepping through a pass gives bit-for-bit the
+numbers of the whole pass.
 
 Timeline of control period k (t_k = k * dt):
   1. measure the pose: true pose + noise[k];
@@ -14,13 +16,39 @@ Timeline of control period k (t_k = k * dt):
   4. command v_k = u_fb_k + u_ff_k (+ r_dot_k with the computed-torque feedforward), inertial frame;
   5. rotate to the body frame with the measured orientation, then the wheel movement routine gives
      every wheel's steering angle and rim speed set-point;
-  6. `substeps` physics sub-steps (semi-implicit Euler) with the wheel PID loops at that rate.
+  6. `loops` wheel-loop periods (the wheel PID loops' sampling rate): each samples every wheel's
+     encoders, sets its steering torque and drive force commands (held over the loop period), and
+     runs `substeps / loops` physics sub-steps (semi-implicit Euler) in which each motor gives its
+     command within its torque-speed limits.
 Row k of every output holds the signals of period k (the true pose at t_k, before step 6), and
-`out_saturation[k]` says which actuator limits period k met (bit flags `SAT_*`: the wheel movement
-routine desaturated the command, a drive motor's force saturated, a tyre force reached its friction
-circle, in any wheel and any sub-step): the samples where more feedforward cannot buy more motion.
+`out_saturation[k]` says which actuator limits period k met (bit flags `SAT_*`, in any wheel and any
+sub-step): the wheel movement routine desaturated the command, a drive motor's command exceeded
+what its torque-speed line gives at its speed, a tyre force reached its friction ellipse -- the
+samples where more feedforward cannot buy more motion.
 
-Parameters travel as one flat float64 vector (indices `P_*`), built by `pack_params`.
+The mechanics of one sub-step (body frame x forward, y left; wheel i at (a_i, b_i)):
+  * contact point velocity (vx - omega b_i, vy + omega a_i), resolved along the wheel (v_long) and
+    across it (v_lat); regularised speed D = max(|rim speed u|, |v_long|, tyre_low_speed);
+  * tyre forces in the wheel frame: F_long = C_kappa (u - v_long) / D (slip ratio),
+    F_lat = -C_alpha v_lat / D (slip angle), scaled together onto the friction ellipse
+    (F_long / (mu F_z))^2 + (F_lat / (r mu F_z))^2 <= 1 when outside it;
+  * wheel load F_z,i = static load + static load transfer from the last sub-step's body-frame
+    acceleration (quasi-steady; `odv_env.params.load_transfer_coefficients`), never below 0;
+  * scrub torque on the steering assembly: -C_phi psi_dot / D, psi_dot = omega + steering rate
+    (the wheel's yaw rate over ground), capped at the bore torque (2/3) mu F_z a_contact;
+  * motors: torque = command clipped to [-T (min(1, 1 + s/s0)), T min(1, 1 - s/s0)] at speed s,
+    stall torque T, no-load speed s0 (the steering motor at the steering rate relative to the
+    chassis, the drive motor at the rim speed);
+  * chassis: m dv/dt = sum of tyre forces; J_c d(omega)/dt = sum of the forces' moments minus the
+    steering motors' (and steering friction's) torques, which react on the chassis; each steering
+    assembly: I_s d(omega + rate)/dt = motor torque - steering friction + scrub torque. With no
+    ground forces the total angular momentum J_c omega + I_s sum(omega + rate_i) is conserved
+    exactly by the discrete update too (the assemblies' rates are updated with the chassis'
+    change of yaw rate subtracted). J_c = J - n I_s: `yaw_inertia_kg_m2` is the whole vehicle's;
+  * rim: m_drive du/dt = drive force - F_long - rolling damping * u.
+
+Parameters travel as one flat float64 vector (indices `P_*`, then three entries per wheel from
+`P_WHEEL_LOADS`), built by `pack_params`.
 
 Developers: numba caches compiled code per source file, and `odv_env/envs/zpath.py` calls
 `advance` from its own cached jitted step, so after editing this file remove the stale caches
@@ -29,94 +57,138 @@ Developers: numba caches compiled code per source file, and `odv_env/envs/zpath.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
 from numba import njit, prange
 
-from .params import SimConfig
+from .params import SimConfig, VehicleParams, load_transfer_coefficients, static_wheel_loads
 
 # Indices into the flat parameter vector.
 P_DT = 0
-P_SUBSTEPS = 1
-P_MASS = 2
-P_INERTIA = 3
-P_FRICTION_FORCE_MAX = 4
-P_SLIP_STIFFNESS = 5
-P_DRIVE_MASS = 6
-P_DRIVE_FORCE_MAX = 7
-P_ROLLING_DAMPING = 8
-P_WHEEL_SPEED_MAX = 9
-P_STEER_INERTIA = 10
-P_STEER_DAMPING = 11
-P_STEER_TORQUE_MAX = 12
-P_STEER_RATE_MAX = 13
-P_STEER_KP = 14
-P_STEER_KI = 15
-P_STEER_KD = 16
-P_DRIVE_KP = 17
-P_DRIVE_KI = 18
-P_DRIVE_KD = 19
-P_COSINE_SCALING = 20
-P_ZERO_SPEED = 21
-P_OUTER_KP = 22  # three entries: x, y, theta
-P_OUTER_KI = 25  # three entries
-P_COMPUTED_TORQUE_FF = 28
-P_ANTI_WINDUP = 29
-N_PARAMS = 30
+P_SUBSTEPS = 1  # physics sub-steps per control period
+P_LOOPS = 2  # wheel-loop (PID sampling) periods per control period
+P_MASS = 3
+P_CHASSIS_INERTIA = 4  # yaw inertia without the steering assemblies' own: J - n I_s
+P_FRICTION = 5  # peak friction coefficient along the wheel
+P_INV_LATERAL_RATIO2 = 6  # 1 / (lateral / longitudinal friction)^2
+P_LONG_STIFFNESS = 7  # C_kappa, N per unit slip ratio
+P_CORNERING_STIFFNESS = 8  # C_alpha, N/rad
+P_TYRE_LOW_SPEED = 9
+P_TURN_SLIP_STIFFNESS = 10
+P_BORE_ARM = 11  # (2/3) contact radius: bore torque = this * mu * F_z
+P_DRIVE_MASS = 12
+P_DRIVE_FORCE_MAX = 13
+P_DRIVE_SLOPE = 14  # stall force / no-load rim speed: the torque-speed line's slope
+P_ROLLING_DAMPING = 15
+P_WHEEL_SPEED_MAX = 16
+P_STEER_INERTIA = 17
+P_STEER_DAMPING = 18
+P_STEER_TORQUE_MAX = 19
+P_STEER_SLOPE = 20  # stall torque / no-load steering rate
+P_STEER_KP = 21
+P_STEER_KI = 22
+P_STEER_KD = 23
+P_DRIVE_KP = 24
+P_DRIVE_KI = 25
+P_DRIVE_KD = 26
+P_COSINE_SCALING = 27
+P_ZERO_SPEED = 28
+P_OUTER_KP = 29  # three entries: x, y, theta
+P_OUTER_KI = 32  # three entries
+P_COMPUTED_TORQUE_FF = 35
+P_ANTI_WINDUP = 36
+P_WHEEL_LOADS = 37  # then per wheel i: static load [N], dF_z per a_x, dF_z per a_y [N/(m/s^2)]
+N_PARAMS = 37
+"""Length of the fixed part of the vector; the whole has N_PARAMS + 3 * n_wheels entries."""
 
-# Columns of the per-wheel state.
-W_ANGLE = 0
-W_ANGLE_RATE = 1
-W_SPEED = 2
+# Columns of the per-wheel state. The integrated states of a steering assembly are its heading and
+# yaw rate over ground (so that the chassis' yaw enters its motion only through the motor and the
+# friction between them); the angle and rate relative to the chassis, which the encoders read, are
+# derived from them (and written into their columns after every control period for readers
+# outside the kernel).
+W_ANGLE = 0  # steering angle relative to the chassis: heading - theta
+W_ANGLE_RATE = 1  # its rate: yaw rate - omega
+W_SPEED = 2  # rim speed
 W_STEER_INTEGRAL = 3
 W_DRIVE_INTEGRAL = 4
 W_ANGLE_REF = 5
 W_SPEED_REF = 6
-W_SPEED_PREV = 7
+W_SPEED_PREV = 7  # rim speed at the previous wheel-loop sample (the drive loop's derivative)
 W_COS_REF = 8  # cos and sin of W_ANGLE_REF
 W_SIN_REF = 9
-W_COS = 10  # cos and sin of W_ANGLE, rotated with it every sub-step
+W_COS = 10  # cos and sin of W_ANGLE
 W_SIN = 11
-N_WHEEL_STATE = 12
+W_STEER_CMD = 12  # the steering loop's torque command, held over a wheel-loop period
+W_DRIVE_CMD = 13  # the drive loop's rim-force command, held likewise
+W_HEADING = 14  # the assembly's heading over ground, theta + W_ANGLE (integrated)
+W_YAW_RATE = 15  # its yaw rate over ground, omega + W_ANGLE_RATE (integrated)
+W_COS_HEADING = 16  # cos and sin of W_HEADING, rotated with it every sub-step
+W_SIN_HEADING = 17
+N_WHEEL_STATE = 18
 
 # Bit flags of the per-period saturation output.
 SAT_WHEEL_SPEED = 1  # the wheel movement routine scaled the twist down to the wheel speed limit
-SAT_DRIVE_FORCE = 2  # a drive motor's force saturated
-SAT_FRICTION = 4  # a tyre force reached its friction circle
+SAT_DRIVE_FORCE = 2  # a drive motor's command exceeded its torque-speed limit at its speed
+SAT_FRICTION = 4  # a tyre force reached its friction ellipse
 
-# Entries of the chassis state: inertial pose and inertial velocity.
-B_X, B_Y, B_THETA, B_VX, B_VY, B_OMEGA = range(6)
-N_BODY_STATE = 6
+# Entries of the chassis state: inertial pose, inertial velocity, the body-frame acceleration of
+# the last sub-step (for the quasi-steady load transfer), and cos and sin of theta (set exactly at
+# the start of every control period, rotated with theta in between).
+B_X, B_Y, B_THETA, B_VX, B_VY, B_OMEGA, B_AX, B_AY, B_COS, B_SIN = range(10)
+N_BODY_STATE = 10
 
 
-def initial_wheel_state(n_wheels: int) -> np.ndarray:
-    """Wheels at rest pointing forward, loops empty."""
+def initial_wheel_state(n_wheels: int, theta: float = 0.0) -> np.ndarray:
+    """Wheels at rest pointing forward on a chassis at orientation theta [rad], loops empty."""
     wheel = np.zeros((n_wheels, N_WHEEL_STATE))
     wheel[:, W_COS_REF] = 1.0
     wheel[:, W_COS] = 1.0
+    wheel[:, W_HEADING] = theta
+    wheel[:, W_COS_HEADING] = math.cos(theta)
+    wheel[:, W_SIN_HEADING] = math.sin(theta)
     return wheel
+
+
+def wheel_loops_per_period(config: SimConfig, dt: float) -> int:
+    """Wheel-loop periods per control period; ValueError unless whole and dividing the sub-steps."""
+    rate = config.wheels.loop_rate_hz
+    loops_exact = dt * rate
+    loops = int(round(loops_exact))
+    if loops < 1 or abs(loops_exact - loops) > 1e-9 * max(1.0, loops_exact) or config.substeps % loops:
+        raise ValueError(
+            f"WheelControlParams.loop_rate_hz = {rate:g} Hz gives {loops_exact:g} wheel-loop periods per {dt:g} s "
+            f"control period: it must be a whole number >= 1 that divides SimConfig.substeps = {config.substeps}")
+    return loops
 
 
 def pack_params(config: SimConfig, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Flatten a `SimConfig` into the kernel's parameter vector and wheel-position array."""
     v, w, o = config.vehicle, config.wheels, config.outer
-    p = np.zeros(N_PARAMS)
+    n = v.n_wheels
+    p = np.zeros(N_PARAMS + 3 * n)
     p[P_DT] = dt
     p[P_SUBSTEPS] = config.substeps
+    p[P_LOOPS] = wheel_loops_per_period(config, dt)
     p[P_MASS] = v.mass_kg
-    p[P_INERTIA] = v.yaw_inertia_kg_m2
-    # Static load shared evenly by the wheels; each wheel's force saturates on its friction circle.
-    p[P_FRICTION_FORCE_MAX] = v.friction_coefficient * v.mass_kg * v.gravity_m_s2 / v.n_wheels
-    p[P_SLIP_STIFFNESS] = v.slip_stiffness_n_per_m_s
+    p[P_CHASSIS_INERTIA] = v.yaw_inertia_kg_m2 - n * v.steer_inertia_kg_m2
+    p[P_FRICTION] = v.friction_coefficient
+    p[P_INV_LATERAL_RATIO2] = 1.0 / v.lateral_friction_ratio ** 2
+    p[P_LONG_STIFFNESS] = v.longitudinal_stiffness_n
+    p[P_CORNERING_STIFFNESS] = v.cornering_stiffness_n_per_rad
+    p[P_TYRE_LOW_SPEED] = v.tyre_low_speed_m_s
+    p[P_TURN_SLIP_STIFFNESS] = v.turn_slip_stiffness_n_m2
+    p[P_BORE_ARM] = 2.0 / 3.0 * v.contact_radius_m
     p[P_DRIVE_MASS] = v.drive_mass_kg
     p[P_DRIVE_FORCE_MAX] = v.drive_force_max_n
+    p[P_DRIVE_SLOPE] = v.drive_force_max_n / v.drive_no_load_speed_m_s
     p[P_ROLLING_DAMPING] = v.rolling_damping_n_per_m_s
     p[P_WHEEL_SPEED_MAX] = v.wheel_speed_max_m_s
     p[P_STEER_INERTIA] = v.steer_inertia_kg_m2
     p[P_STEER_DAMPING] = v.steer_damping_n_m_s
     p[P_STEER_TORQUE_MAX] = v.steer_torque_max_n_m
-    p[P_STEER_RATE_MAX] = v.steer_rate_max_rad_s
+    p[P_STEER_SLOPE] = v.steer_torque_max_n_m / v.steer_no_load_rate_rad_s
     p[P_STEER_KP] = w.steer_kp_n_m_per_rad
     p[P_STEER_KI] = w.steer_ki_n_m_per_rad_s
     p[P_STEER_KD] = w.steer_kd_n_m_s_per_rad
@@ -129,16 +201,38 @@ def pack_params(config: SimConfig, dt: float) -> tuple[np.ndarray, np.ndarray]:
     p[P_OUTER_KI:P_OUTER_KI + 3] = o.ki_per_s2
     p[P_COMPUTED_TORQUE_FF] = 1.0 if o.computed_torque_ff else 0.0
     p[P_ANTI_WINDUP] = 1.0 if o.anti_windup else 0.0
+    p[P_WHEEL_LOADS:] = _wheel_load_table(v)
     return p, np.asarray(v.wheel_positions_m, dtype=np.float64)
 
 
-@njit(cache=True)
+@functools.lru_cache(maxsize=256)
+def _wheel_load_table(vehicle: VehicleParams) -> np.ndarray:
+    """Per wheel: static load, load per a_x, load per a_y, flattened (cached: passes repeat vehicles)."""
+    table = np.column_stack([static_wheel_loads(vehicle), load_transfer_coefficients(vehicle)]).ravel()
+    table.setflags(write=False)
+    return table
+
+
+@njit(cache=True, error_model="numpy", fastmath={"contract"})
 def wrap_angle(a: float) -> float:
     """Wrap an angle to (-pi, pi]."""
     return a - 2.0 * math.pi * math.ceil((a - math.pi) / (2.0 * math.pi))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", fastmath={"contract"})
+def motor_limits(stall: float, slope: float, speed: float) -> tuple[float, float]:
+    """(lowest, highest) torque of a motor with a linear torque-speed line, at this speed.
+
+    Driving, the largest torque falls linearly from the stall value at rest to zero at the no-load
+    speed stall / slope (a DC motor at its supply voltage: torque = T (1 - s / s0)); braking, it is
+    capped at the stall value (the drive's current limit). Symmetric in the direction of rotation:
+    [-T min(1, 1 + s/s0), T min(1, 1 - s/s0)].
+    """
+    fall = slope * speed
+    return max(-stall, -stall - fall), min(stall, stall - fall)
+
+
+@njit(cache=True, error_model="numpy", fastmath={"contract"})
 def wheel_movement(vbx, vby, omega, wheel_pos, speed_max, zero_speed, angle_ref, speed_ref, cos_ref, sin_ref):
     """Body twist -> each wheel's steering angle and rim speed set-point (in place).
 
@@ -178,115 +272,194 @@ def wheel_movement(vbx, vby, omega, wheel_pos, speed_max, zero_speed, angle_ref,
     return scale
 
 
-@njit(cache=True)
-def _physics_substep(h, p, wheel_pos, body, wheel):
-    """Wheel PID loops, slip forces and rigid-body motion over one sub-step of length h.
+@njit(cache=True, error_model="numpy", fastmath={"contract"})
+def _rotation(d):
+    """cos and sin of a small turn d [rad]: for |d| < 0.05 (a sub-step's turn of a wheel or of the
+    chassis is ~0.02 rad at most) these Taylor series are exact to rounding and much cheaper."""
+    if abs(d) < 0.05:
+        d2 = d * d
+        return (1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 / 720.0)),
+                d * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0 - d2 / 5040.0))))
+    return math.cos(d), math.sin(d)
 
-    Returns the saturation flags (`SAT_DRIVE_FORCE`, `SAT_FRICTION`) the sub-step met.
+
+@njit(cache=True, error_model="numpy", fastmath={"contract"})
+def _wheel_loops(p, body, wheel, t_loop):
+    """One sample of every wheel's PID loops: encoder readings in, motor commands held until the next.
+
+    Steering: PID on the angle relative to the chassis, derivative on the measured rate (so
+    set-point steps give no kick). Drive: PID on the rim speed; the set-point is scaled by
+    cos(steering error) when enabled. Both integrate only while their command lies within what
+    the motor gives at its present speed (conditional integration: no wind-up).
+    """
+    inv_t = 1.0 / t_loop
+    c = body[B_COS]
+    s = body[B_SIN]
+    theta = body[B_THETA]
+    omega = body[B_OMEGA]
+    steer_stall = p[P_STEER_TORQUE_MAX]
+    steer_slope = p[P_STEER_SLOPE]
+    drive_stall = p[P_DRIVE_FORCE_MAX]
+    drive_slope = p[P_DRIVE_SLOPE]
+    for i in range(wheel.shape[0]):
+        rate = wheel[i, W_YAW_RATE] - omega
+        steer_err = wheel[i, W_ANGLE_REF] - (wheel[i, W_HEADING] - theta)
+        torque = p[P_STEER_KP] * steer_err + p[P_STEER_KI] * wheel[i, W_STEER_INTEGRAL] - p[P_STEER_KD] * rate
+        lo, hi = motor_limits(steer_stall, steer_slope, rate)
+        if lo < torque < hi:
+            wheel[i, W_STEER_INTEGRAL] += steer_err * t_loop
+        wheel[i, W_STEER_CMD] = torque
+
+        speed = wheel[i, W_SPEED]
+        speed_cmd = wheel[i, W_SPEED_REF]
+        if p[P_COSINE_SCALING] > 0.0:
+            cb = wheel[i, W_COS_HEADING]
+            sb = wheel[i, W_SIN_HEADING]
+            # cos(ref - angle), the angle's cosine and sine from the heading's and theta's
+            speed_cmd *= max(wheel[i, W_COS_REF] * (cb * c + sb * s) + wheel[i, W_SIN_REF] * (sb * c - cb * s), 0.0)
+        drive_err = speed_cmd - speed
+        accel = (speed - wheel[i, W_SPEED_PREV]) * inv_t
+        force = p[P_DRIVE_KP] * drive_err + p[P_DRIVE_KI] * wheel[i, W_DRIVE_INTEGRAL] - p[P_DRIVE_KD] * accel
+        lo, hi = motor_limits(drive_stall, drive_slope, speed)
+        if lo < force < hi:
+            wheel[i, W_DRIVE_INTEGRAL] += drive_err * t_loop
+        wheel[i, W_DRIVE_CMD] = force
+        wheel[i, W_SPEED_PREV] = speed
+
+
+@njit(cache=True, error_model="numpy", fastmath={"contract"})
+def _physics_substep(h, p, wheel_pos, body, wheel):
+    """Motors, tyres and the rigid-body motion of chassis and steering assemblies over one sub-step h.
+
+    Semi-implicit Euler: forces from the present state, then rates, then angles and positions
+    with the trapezoidal rule on the old and new rates. Returns the saturation flags
+    (`SAT_DRIVE_FORCE`, `SAT_FRICTION`) the sub-step met.
     """
     flags = 0
-    c = math.cos(body[B_THETA])
-    s = math.sin(body[B_THETA])
+    c = body[B_COS]
+    s = body[B_SIN]
     # Chassis velocity in the body frame (the "pseudo-Euler" rotation).
     vbx = c * body[B_VX] + s * body[B_VY]
     vby = -s * body[B_VX] + c * body[B_VY]
     omega = body[B_OMEGA]
+    ax = body[B_AX]
+    ay = body[B_AY]
     fx_body = 0.0
     fy_body = 0.0
-    torque = 0.0
-    force_cap = p[P_FRICTION_FORCE_MAX]
-    inv_h = 1.0 / h  # divisions hoisted out of the wheel loop
-    h_per_drive_mass = h / p[P_DRIVE_MASS]
+    ground_torque = 0.0  # moments of the tyre forces about the centre of mass
+    steer_reaction = 0.0  # the torques the steering motors and their friction put on the assemblies
+    mu = p[P_FRICTION]
+    inv_ratio2 = p[P_INV_LATERAL_RATIO2]
+    c_long = p[P_LONG_STIFFNESS]
+    c_lat = p[P_CORNERING_STIFFNESS]
+    c_turn = p[P_TURN_SLIP_STIFFNESS]
+    low_speed = p[P_TYRE_LOW_SPEED]
+    bore_arm = p[P_BORE_ARM]
+    steer_stall = p[P_STEER_TORQUE_MAX]
+    steer_slope = p[P_STEER_SLOPE]
+    steer_damping = p[P_STEER_DAMPING]
+    drive_stall = p[P_DRIVE_FORCE_MAX]
+    drive_slope = p[P_DRIVE_SLOPE]
+    rolling = p[P_ROLLING_DAMPING]
+    h_per_drive_mass = h / p[P_DRIVE_MASS]  # divisions hoisted out of the wheel loop
     h_per_steer_inertia = h / p[P_STEER_INERTIA]
     for i in range(wheel_pos.shape[0]):
         a = wheel_pos[i, 0]
         b = wheel_pos[i, 1]
-        angle = wheel[i, W_ANGLE]
-        ca = wheel[i, W_COS]
-        sa = wheel[i, W_SIN]
+        cb = wheel[i, W_COS_HEADING]
+        sb = wheel[i, W_SIN_HEADING]
+        ca = cb * c + sb * s  # cos and sin of the steering angle, heading - theta
+        sa = sb * c - cb * s
         speed = wheel[i, W_SPEED]
+        yaw_rate = wheel[i, W_YAW_RATE]
+        rate = yaw_rate - omega  # the steering motor's speed
 
-        # Steering PID (derivative on the measured rate, so set-point steps give no kick).
-        steer_err = wheel[i, W_ANGLE_REF] - angle
-        steer_torque = (p[P_STEER_KP] * steer_err + p[P_STEER_KI] * wheel[i, W_STEER_INTEGRAL]
-                        - p[P_STEER_KD] * wheel[i, W_ANGLE_RATE])
-        if abs(steer_torque) < p[P_STEER_TORQUE_MAX]:
-            wheel[i, W_STEER_INTEGRAL] += steer_err * h  # conditional integration: no wind-up
-        else:
-            steer_torque = math.copysign(p[P_STEER_TORQUE_MAX], steer_torque)
-
-        # Drive PID on rim speed; the set-point is scaled by cos(steering error) when enabled
-        # (cos(ref - angle) from the reference's cosine and sine, computed once per period).
-        speed_cmd = wheel[i, W_SPEED_REF]
-        if p[P_COSINE_SCALING] > 0.0:
-            speed_cmd *= max(wheel[i, W_COS_REF] * ca + wheel[i, W_SIN_REF] * sa, 0.0)
-        drive_err = speed_cmd - speed
-        accel = (speed - wheel[i, W_SPEED_PREV]) * inv_h
-        drive_force = (p[P_DRIVE_KP] * drive_err + p[P_DRIVE_KI] * wheel[i, W_DRIVE_INTEGRAL]
-                       - p[P_DRIVE_KD] * accel)
-        if abs(drive_force) < p[P_DRIVE_FORCE_MAX]:
-            wheel[i, W_DRIVE_INTEGRAL] += drive_err * h
-        else:
-            drive_force = math.copysign(p[P_DRIVE_FORCE_MAX], drive_force)
+        # Motors: the held commands, within each motor's torque-speed limits at its present speed.
+        lo, hi = motor_limits(steer_stall, steer_slope, rate)
+        steer_torque = min(max(wheel[i, W_STEER_CMD], lo), hi) - steer_damping * rate
+        lo, hi = motor_limits(drive_stall, drive_slope, speed)
+        drive_force = wheel[i, W_DRIVE_CMD]
+        if drive_force > hi:
+            drive_force = hi
+            flags |= SAT_DRIVE_FORCE
+        elif drive_force < lo:
+            drive_force = lo
             flags |= SAT_DRIVE_FORCE
 
-        # Slip between the wheel's rim velocity and its contact point's velocity, friction-limited.
-        slip_x = speed * ca - (vbx - omega * b)
-        slip_y = speed * sa - (vby + omega * a)
-        gx = p[P_SLIP_STIFFNESS] * slip_x
-        gy = p[P_SLIP_STIFFNESS] * slip_y
-        g2 = gx * gx + gy * gy
-        if g2 > force_cap * force_cap:
-            shrink = force_cap / math.sqrt(g2)
-            gx *= shrink
-            gy *= shrink
+        # Tyre: slip ratio and slip angle over the regularised speed, then the friction ellipse.
+        vcx = vbx - omega * b
+        vcy = vby + omega * a
+        v_long = ca * vcx + sa * vcy
+        v_lat = ca * vcy - sa * vcx
+        inv_d = 1.0 / max(abs(speed), abs(v_long), low_speed)
+        f_long = c_long * (speed - v_long) * inv_d
+        f_lat = -c_lat * v_lat * inv_d
+        load = max(p[P_WHEEL_LOADS + 3 * i] + p[P_WHEEL_LOADS + 3 * i + 1] * ax + p[P_WHEEL_LOADS + 3 * i + 2] * ay,
+                   0.0)
+        cap = mu * load
+        e2 = f_long * f_long + f_lat * f_lat * inv_ratio2
+        if e2 > cap * cap:
+            shrink = cap / math.sqrt(e2)
+            f_long *= shrink
+            f_lat *= shrink
             flags |= SAT_FRICTION
+        # Scrub torque of the turning wheel, capped at the bore torque of a wheel turned in place.
+        bore = bore_arm * cap
+        scrub = min(max(-c_turn * yaw_rate * inv_d, -bore), bore)
+
+        gx = ca * f_long - sa * f_lat  # tyre force in the body frame
+        gy = sa * f_long + ca * f_lat
         fx_body += gx
         fy_body += gy
-        torque += a * gy - b * gx
+        ground_torque += a * gy - b * gx
+        steer_reaction += steer_torque
 
-        # Wheel states: semi-implicit Euler (rates first, then angles).
-        rolling_reaction = gx * ca + gy * sa
-        wheel[i, W_SPEED_PREV] = speed
-        wheel[i, W_SPEED] = speed + h_per_drive_mass * (drive_force - rolling_reaction
-                                                        - p[P_ROLLING_DAMPING] * speed)
-        rate = wheel[i, W_ANGLE_RATE] + h_per_steer_inertia * (steer_torque
-                                                               - p[P_STEER_DAMPING] * wheel[i, W_ANGLE_RATE])
-        rate_max = p[P_STEER_RATE_MAX]
-        rate = min(max(rate, -rate_max), rate_max)
-        wheel[i, W_ANGLE_RATE] = rate
-        wheel[i, W_ANGLE] = angle + h * rate
-        # Rotate (cos, sin) of the angle by the sub-step's turn d (|d| <= rate_max * h, ~0.01 rad):
-        # the Taylor series below are exact to rounding there and much cheaper than cos and sin.
-        d = h * rate
-        d2 = d * d
-        cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 / 720.0))
-        sd = d * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0 - d2 / 5040.0)))
-        wheel[i, W_COS] = ca * cd - sa * sd
-        wheel[i, W_SIN] = sa * cd + ca * sd
+        wheel[i, W_SPEED] = speed + h_per_drive_mass * (drive_force - f_long - rolling * speed)
+        # The assembly turns by its own torques: motor and friction (reacted on the chassis below)
+        # and the ground's scrub torque.
+        new_yaw_rate = yaw_rate + h_per_steer_inertia * (steer_torque + scrub)
+        wheel[i, W_YAW_RATE] = new_yaw_rate
+        d = 0.5 * h * (yaw_rate + new_yaw_rate)
+        wheel[i, W_HEADING] += d
+        cd, sd = _rotation(d)
+        wheel[i, W_COS_HEADING] = cb * cd - sb * sd
+        wheel[i, W_SIN_HEADING] = sb * cd + cb * sd
 
-    # Rigid body: forces back to the inertial frame.
-    body[B_VX] += h * (c * fx_body - s * fy_body) / p[P_MASS]
-    body[B_VY] += h * (s * fx_body + c * fy_body) / p[P_MASS]
-    body[B_OMEGA] += h * torque / p[P_INERTIA]
-    body[B_X] += h * body[B_VX]
-    body[B_Y] += h * body[B_VY]
-    body[B_THETA] += h * body[B_OMEGA]
+    # Rigid body: forces back to the inertial frame; the steering motors react on the chassis.
+    inv_mass = 1.0 / p[P_MASS]
+    vx0 = body[B_VX]
+    vy0 = body[B_VY]
+    body[B_VX] += h * (c * fx_body - s * fy_body) * inv_mass
+    body[B_VY] += h * (s * fx_body + c * fy_body) * inv_mass
+    d_omega = h * (ground_torque - steer_reaction) / p[P_CHASSIS_INERTIA]
+    body[B_OMEGA] = omega + d_omega
+    body[B_X] += 0.5 * h * (vx0 + body[B_VX])
+    body[B_Y] += 0.5 * h * (vy0 + body[B_VY])
+    turn = h * (omega + 0.5 * d_omega)
+    body[B_THETA] += turn
+    ct, st = _rotation(turn)
+    body[B_COS] = c * ct - s * st
+    body[B_SIN] = s * ct + c * st
+    body[B_AX] = fx_body * inv_mass
+    body[B_AY] = fy_body * inv_mass
     return flags
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", fastmath={"contract"})
 def advance(k0, k1, ref_pose, ref_vel, u_ff, noise, p, wheel_pos, body, wheel, pi_integral,
             out_true, out_meas, out_error, out_u_fb, out_command, out_angle, out_speed, out_saturation):
     """Run control periods k0 .. k1-1 of a pass, updating the state arrays in place.
 
-    ref_pose, ref_vel, u_ff, noise: (n, 3) inputs; body (6,), wheel (n_wheels, N_WHEEL_STATE), pi_integral (3,):
-    the state, carried between calls; out_*: (n, 3) or (n, n_wheels) outputs, row k written at period k;
-    out_saturation (n,) uint8: the `SAT_*` flags of period k.
+    ref_pose, ref_vel, u_ff, noise: (n, 3) inputs; body (N_BODY_STATE,), wheel (n_wheels, N_WHEEL_STATE),
+    pi_integral (3,): the state, carried between calls; out_*: (n, 3) or (n, n_wheels) outputs, row k
+    written at period k; out_saturation (n,) uint8: the `SAT_*` flags of period k.
     """
     dt = p[P_DT]
     substeps = int(p[P_SUBSTEPS])
+    loops = int(p[P_LOOPS])
+    per_loop = substeps // loops
     h = dt / substeps
+    t_loop = dt / loops
     n_wheels = wheel_pos.shape[0]
     angle_ref = np.empty(n_wheels)
     speed_ref = np.empty(n_wheels)
@@ -326,18 +499,38 @@ def advance(k0, k1, ref_pose, ref_vel, u_ff, noise, p, wheel_pos, body, wheel, p
             wheel[i, W_COS_REF] = cos_ref[i]
             wheel[i, W_SIN_REF] = sin_ref[i]
             wheel[i, W_SPEED_REF] = speed_ref[i]
-            out_angle[k, i] = wheel[i, W_ANGLE]
-            # Keep the rotated (cos, sin) pair on the unit circle (rounding would drift it slowly).
-            norm = 1.0 / math.sqrt(wheel[i, W_COS] ** 2 + wheel[i, W_SIN] ** 2)
-            wheel[i, W_COS] *= norm
-            wheel[i, W_SIN] *= norm
+            out_angle[k, i] = wheel[i, W_HEADING] - body[B_THETA]
             out_speed[k, i] = wheel[i, W_SPEED]
-        for _ in range(substeps):
-            flags |= _physics_substep(h, p, wheel_pos, body, wheel)
+        # The chassis' cosine and sine exactly, once a period (the sub-steps rotate them).
+        body[B_COS] = math.cos(body[B_THETA])
+        body[B_SIN] = math.sin(body[B_THETA])
+        for _ in range(loops):
+            _wheel_loops(p, body, wheel, t_loop)
+            for _ in range(per_loop):
+                flags |= _physics_substep(h, p, wheel_pos, body, wheel)
         out_saturation[k] = flags
+        _relative_columns(body, wheel)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", fastmath={"contract"})
+def _relative_columns(body, wheel):
+    """After a period: renormalise the headings' rotated (cos, sin) (rounding would drift them
+    slowly) and write the angles and rates relative to the chassis into their columns."""
+    c = body[B_COS]
+    s = body[B_SIN]
+    for i in range(wheel.shape[0]):
+        norm = 1.0 / math.sqrt(wheel[i, W_COS_HEADING] ** 2 + wheel[i, W_SIN_HEADING] ** 2)
+        cb = wheel[i, W_COS_HEADING] * norm
+        sb = wheel[i, W_SIN_HEADING] * norm
+        wheel[i, W_COS_HEADING] = cb
+        wheel[i, W_SIN_HEADING] = sb
+        wheel[i, W_ANGLE] = wheel[i, W_HEADING] - body[B_THETA]
+        wheel[i, W_ANGLE_RATE] = wheel[i, W_YAW_RATE] - body[B_OMEGA]
+        wheel[i, W_COS] = cb * c + sb * s
+        wheel[i, W_SIN] = sb * c - cb * s
+
+
+@njit(cache=True, parallel=True, error_model="numpy", fastmath={"contract"})
 def advance_batch(ref_pose, ref_vel, u_ff, noise, p, wheel_pos, body, wheel, pi_integral,
                   out_true, out_meas, out_error, out_u_fb, out_command, out_angle, out_speed, out_saturation):
     """Whole passes for a batch (leading axis b on every array but the reference), in parallel."""

@@ -32,6 +32,9 @@ spin-in-place rate              15 -- 29 or 46 -- 60 deg/s         30 -- 45 deg/
 vehicle factors (below)         x [1/1.2, 1.2], or 1.45 -- 1.6     x [1/1.4, 1/1.2) or (1.2, 1.4]
                                 either way
 sensor-noise factor             x [0.5, 1.5] or [2.05, 2.5]        x (1.5, 2.0]
+sensor-noise model              white or Gauss-Markov (1/2 each)   white or Gauss-Markov (1/2 each)
+Gauss-Markov correlation time   0.2 -- 0.8 or 6 -- 10 s            1 -- 5 s
+Gauss-Markov / white std ratio  0.5 -- 1.0 or 2.0 -- 2.5           1.1 -- 1.9
 ==============================  =================================  ===============================
 
 Train brackets test on both sides wherever a quantity allows it, so a tuner trained on it meets
@@ -45,11 +48,16 @@ Every script uses all five Z-commands (translate, translatewithspin, curvewithsp
 curvewithfixedorientation, spininplace) in a random order, plus one to three more drawn from the
 four moving ones; each command lasts at least 2 s. The vehicle factors multiply these defaults,
 each drawn log-uniformly (test: a random side, then log-uniformly on it), independently:
-``VehicleParams.mass_kg``, ``yaw_inertia_kg_m2``, ``friction_coefficient``,
-``slip_stiffness_n_per_m_s``, ``drive_mass_kg`` (drive-motor lag), ``steer_inertia_kg_m2``
-(steering-motor lag), and ``WheelControlParams.drive_kp_n_per_m_s``, ``steer_kp_n_m_per_rad``
-(wheel-loop gains). The noise factor multiplies both ``SensorParams`` standard deviations.
-The outer PI loop is the operator's and stays at its default.
+``VehicleParams.mass_kg``, ``yaw_inertia_kg_m2``, ``friction_coefficient``, the tyre stiffness
+(``tyre_stiffness``: one factor on both ``longitudinal_stiffness_n`` and
+``cornering_stiffness_n_per_rad``, a stiffer or softer tyre), ``drive_mass_kg`` (drive-motor lag),
+``steer_inertia_kg_m2`` (steering-motor lag), and ``WheelControlParams.drive_kp_n_per_m_s``,
+``steer_kp_n_m_per_rad`` (wheel-loop gains). The noise factor multiplies both white
+``SensorParams`` standard deviations. The noise model (``odv_env.sensors``) is drawn in both
+splits: white, or white plus a Gauss-Markov error whose standard deviations are the ratio above
+times the white ones and whose correlation time is drawn as above (the scenario's ``factors``
+then record ``markov_time_constant_s`` and ``markov_ratio``); the paper split keeps the default
+white noise. The outer PI loop is the operator's and stays at its default.
 
 Every generated script is valid (``trajectory()`` accepts it; tests check it over many indices)
 and the vehicle stays finite on it (the test split is checked in full). Script numbers are rounded
@@ -109,6 +117,9 @@ class _Ranges:
     spin_in_place_deg_s: Bands
     factor_log: Bands  # |log factor| range; factor = exp(+-u)
     noise_factor: Bands
+    markov_share: float  # probability of the Gauss-Markov noise model (else white)
+    markov_time_constant_s: Bands
+    markov_ratio: Bands  # correlated over white standard deviation
 
 
 SPLIT_RANGES: dict[str, _Ranges] = {
@@ -119,11 +130,13 @@ SPLIT_RANGES: dict[str, _Ranges] = {
                      corner_deg=((0.0, 85.0), (155.0, 180.0)), radius_m=((0.9, 1.1), (2.0, 4.0)),
                      travel_spin_deg_s=((0.0, 12.0), (25.0, 30.0)), spin_in_place_deg_s=((15.0, 29.0), (46.0, 60.0)),
                      factor_log=((0.0, math.log(1.2)), (math.log(1.45), math.log(1.6))),
-                     noise_factor=((0.5, 1.5), (2.05, 2.5))),
+                     noise_factor=((0.5, 1.5), (2.05, 2.5)), markov_share=0.5,
+                     markov_time_constant_s=((0.2, 0.8), (6.0, 10.0)), markov_ratio=((0.5, 1.0), (2.0, 2.5))),
     "test": _Ranges(n_commands=(7, 8), duration_s=((31.0, 45.0),), speed_m_s=((1.0, 1.35),),
                     corner_deg=((90.0, 150.0),), radius_m=((1.2, 1.9),), travel_spin_deg_s=((13.0, 24.0),),
                     spin_in_place_deg_s=((30.0, 45.0),), factor_log=((math.log(1.2), math.log(1.4)),),
-                    noise_factor=((1.5, 2.0),)),
+                    noise_factor=((1.5, 2.0),), markov_share=0.5, markov_time_constant_s=((1.0, 5.0),),
+                    markov_ratio=((1.1, 1.9),)),
 }
 """Per-split ranges of the generator (the module docstring's table)."""
 
@@ -139,8 +152,9 @@ def _draw(rng: np.random.Generator, bands: Bands) -> float:
 
 
 _MIN_COMMAND_S = 2.0
-_VEHICLE_FACTORS = ("mass_kg", "yaw_inertia_kg_m2", "friction_coefficient", "slip_stiffness_n_per_m_s",
+_VEHICLE_FACTORS = ("mass_kg", "yaw_inertia_kg_m2", "friction_coefficient", "tyre_stiffness",
                     "drive_mass_kg", "steer_inertia_kg_m2")
+_TYRE_STIFFNESSES = ("longitudinal_stiffness_n", "cornering_stiffness_n_per_rad")  # "tyre_stiffness" scales both
 _WHEEL_FACTORS = ("drive_kp_n_per_m_s", "steer_kp_n_m_per_rad")
 
 
@@ -347,7 +361,8 @@ def _vehicle(rng: np.random.Generator, r: _Ranges) -> tuple[SimConfig, tuple[tup
     for name in _VEHICLE_FACTORS:
         f = _factor(rng, r)
         factors.append((name, f))
-        vehicle_changes[name] = getattr(base.vehicle, name) * f
+        for field_name in (_TYRE_STIFFNESSES if name == "tyre_stiffness" else (name,)):
+            vehicle_changes[field_name] = getattr(base.vehicle, field_name) * f
     wheel_changes = {}
     for name in _WHEEL_FACTORS:
         f = _factor(rng, r)
@@ -355,8 +370,22 @@ def _vehicle(rng: np.random.Generator, r: _Ranges) -> tuple[SimConfig, tuple[tup
         wheel_changes[name] = getattr(base.wheels, name) * f
     noise = float(_draw(rng, r.noise_factor))
     factors.append(("sensor_noise", noise))
-    sensor = SensorParams(position_noise_m=base.sensor.position_noise_m * noise,
-                          orientation_noise_rad=base.sensor.orientation_noise_rad * noise)
+    sensor = _sensor(rng, r, base.sensor, noise, factors)
     config = base.replace(vehicle=base.vehicle.replace(**vehicle_changes),
                           wheels=dataclasses.replace(base.wheels, **wheel_changes), sensor=sensor)
     return config, tuple(factors)
+
+
+def _sensor(rng: np.random.Generator, r: _Ranges, base: SensorParams, noise: float,
+            factors: list[tuple[str, float]]) -> SensorParams:
+    """The scenario's noise model: white, or white plus Gauss-Markov (drawn after everything else, so
+    adding the model kept every earlier draw of a scenario)."""
+    white = dict(position_noise_m=base.position_noise_m * noise, orientation_noise_rad=base.orientation_noise_rad * noise)
+    markov = rng.random() < r.markov_share
+    tau = float(_draw(rng, r.markov_time_constant_s))
+    ratio = float(_draw(rng, r.markov_ratio))
+    if not markov:
+        return SensorParams(**white)
+    factors += [("markov_time_constant_s", tau), ("markov_ratio", ratio)]
+    return SensorParams(**white, model="gauss-markov", markov_position_m=white["position_noise_m"] * ratio,
+                        markov_orientation_rad=white["orientation_noise_rad"] * ratio, markov_time_constant_s=tau)

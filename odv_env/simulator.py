@@ -3,7 +3,8 @@
 All three drive the one kernel in `odv_env.kernel`; they differ only in how many control periods
 each kernel call covers. A pass starts at rest on the trajectory's first pose with the wheels
 pointing forward and the PI integrators empty. Sensor noise is drawn from `numpy.random.default_rng(seed)`
-before the pass, so the same seed gives the same numbers whatever the interface.
+before the pass (`odv_env.sensors`, by the config's noise model), so the same seed gives the same
+numbers whatever the interface.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import numpy as np
 
 from . import kernel
 from .params import SimConfig
+from .sensors import draw_noise
 
 
 class TrajectoryLike(Protocol):
@@ -83,13 +85,10 @@ def _check_inputs(trajectory: TrajectoryLike, u_ff: np.ndarray | None, leading: 
     return np.ascontiguousarray(u)
 
 
-def _noise(config: SimConfig, n: int, seed: int | Sequence[int] | None, out: np.ndarray | None = None) -> np.ndarray:
-    """The pass's sensor noise (n, 3): standard normals from default_rng(seed), scaled per axis."""
-    out = np.empty((n, 3)) if out is None else out
-    np.random.default_rng(seed).standard_normal(out=out)
-    s = config.sensor
-    out *= np.array([s.position_noise_m, s.position_noise_m, s.orientation_noise_rad])
-    return out
+def _noise(config: SimConfig, n: int, dt: float, seed: int | Sequence[int] | None,
+           out: np.ndarray | None = None) -> np.ndarray:
+    """The pass's sensor noise (n, 3), drawn from default_rng(seed) by the config's noise model."""
+    return draw_noise(config.sensor, n, dt, seed, out)
 
 
 def _dt(trajectory: TrajectoryLike) -> float:
@@ -105,7 +104,7 @@ def _initial_state(start_pose: np.ndarray, n_wheels: int) -> tuple[np.ndarray, n
     """At rest on the start pose, wheels forward, integrators empty: (body, wheel, pi_integral)."""
     body = np.zeros(kernel.N_BODY_STATE)
     body[:3] = start_pose
-    return body, kernel.initial_wheel_state(n_wheels), np.zeros(3)
+    return body, kernel.initial_wheel_state(n_wheels, float(start_pose[2])), np.zeros(3)
 
 
 class PassStepper:
@@ -123,15 +122,17 @@ class PassStepper:
         self.reference_velocity = np.ascontiguousarray(trajectory.velocity, dtype=np.float64)
         _check_inputs(trajectory, None)
         n = self.reference.shape[0]
-        self.params, self.wheel_pos = kernel.pack_params(self.config, _dt(trajectory))
-        self.noise = _noise(self.config, n, seed)
+        dt = _dt(trajectory)
+        self.params, self.wheel_pos = kernel.pack_params(self.config, dt)
+        self.noise = _noise(self.config, n, dt, seed)
         nw = self.wheel_pos.shape[0]
         self.body, self.wheel, self.pi_integral = _initial_state(self.reference[0], nw)
         self.u_ff = np.zeros((n, 3))
-        self._out = {name: np.zeros((n, 3)) for name in ("true_pose", "pose", "error", "u_fb", "command")}
-        self._out["wheel_angle"] = np.zeros((n, nw))
-        self._out["wheel_speed"] = np.zeros((n, nw))
-        self._out["saturation"] = np.zeros(n, dtype=np.uint8)
+        # Outputs are written row by row as the periods run, and only rows < k are ever read.
+        self._out = {name: np.empty((n, 3)) for name in ("true_pose", "pose", "error", "u_fb", "command")}
+        self._out["wheel_angle"] = np.empty((n, nw))
+        self._out["wheel_speed"] = np.empty((n, nw))
+        self._out["saturation"] = np.empty(n, dtype=np.uint8)
         self.k = 0
 
     @property
@@ -231,7 +232,7 @@ def simulate_batch(trajectory: TrajectoryLike, u_ff: np.ndarray | None = None,
     # Drawing the noise is a tenth of a pass; numpy's generators release the GIL, so draw on all cores.
     noise = np.empty((b, n, 3))
     with ThreadPoolExecutor(max_workers=numba.get_num_threads()) as pool:
-        list(pool.map(lambda i: _noise(configs[i], n, seeds[i], noise[i]), range(b)))
+        list(pool.map(lambda i: _noise(configs[i], n, dt, seeds[i], noise[i]), range(b)))
     body, wheel, pi_integral = (np.ascontiguousarray(np.stack([x] * b))
                                 for x in _initial_state(reference[0], wheel_pos.shape[1]))
     outs = {name: np.zeros((b, n, 3)) for name in ("true_pose", "pose", "error", "u_fb", "command")}

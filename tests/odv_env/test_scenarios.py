@@ -57,7 +57,8 @@ def test_the_test_list_is_fixed_and_indexable():
     assert digest[:16] == PINNED_TEST_DIGEST
 
 
-PINNED_TEST_DIGEST = "e4c48b6bb6918f30"  # sha256 of the first five test scenarios
+PINNED_TEST_DIGEST = "9d53432140af4deb"  # sha256 of the first five test scenarios (scripts unchanged since
+# e4c48b6bb6918f30; the vehicle model v2 renamed the tyre factor and added the noise model's draws)
 
 
 @pytest.mark.parametrize("split,which", [("nope", 0), ("test", sc.TEST_SIZE), ("test", -1), ("train", -3),
@@ -82,6 +83,12 @@ def test_every_script_is_valid_uses_all_five_commands_and_keeps_to_its_split(spl
         for name, factor in s.factors:
             if name == "sensor_noise":
                 assert _within(factor, r.noise_factor)
+            elif name == "markov_time_constant_s":
+                assert _within(factor, r.markov_time_constant_s) and s.config.sensor.model == "gauss-markov"
+                assert s.config.sensor.markov_time_constant_s == factor
+            elif name == "markov_ratio":
+                assert _within(factor, r.markov_ratio)
+                assert s.config.sensor.markov_position_m == pytest.approx(factor * s.config.sensor.position_noise_m)
             else:
                 assert _within(abs(math.log(factor)), r.factor_log, 1e-12)
 
@@ -95,7 +102,7 @@ def test_train_and_test_ranges_are_disjoint():
     a, b = train.n_commands, test.n_commands
     assert a[1] < b[0] or b[1] < a[0]
     for field in ("duration_s", "speed_m_s", "corner_deg", "radius_m", "travel_spin_deg_s",
-                  "spin_in_place_deg_s", "factor_log", "noise_factor"):
+                  "spin_in_place_deg_s", "factor_log", "noise_factor", "markov_time_constant_s", "markov_ratio"):
         for lo_a, hi_a in getattr(train, field):
             for lo_b, hi_b in getattr(test, field):
                 assert hi_a <= lo_b or hi_b <= lo_a, field  # touching ends have measure zero
@@ -121,7 +128,16 @@ def test_the_perturbations_reach_the_vehicle():
     assert s.config.wheels.steer_kp_n_m_per_rad == pytest.approx(
         base.wheels.steer_kp_n_m_per_rad * factors["steer_kp_n_m_per_rad"])
     assert s.config.sensor.position_noise_m == pytest.approx(base.sensor.position_noise_m * factors["sensor_noise"])
+    for name in ("longitudinal_stiffness_n", "cornering_stiffness_n_per_rad"):  # one factor, the tyre's
+        assert getattr(s.config.vehicle, name) == pytest.approx(getattr(base.vehicle, name) * factors["tyre_stiffness"])
     assert s.config.outer == base.outer  # the operator's loop is not part of the scenario
+
+
+@pytest.mark.parametrize("split", ["train", "test"])
+def test_both_noise_models_are_drawn_in_the_generated_splits(split):
+    models = [sc.make_scenario(split, i).config.sensor.model for i in range(40)]
+    assert 10 <= models.count("gauss-markov") <= 30 and set(models) == {"white", "gauss-markov"}
+    assert sc.make_scenario("paper").config.sensor.model == "white"
 
 
 @pytest.mark.parametrize("split,indices", [("train", range(40)), ("test", range(sc.TEST_SIZE))])

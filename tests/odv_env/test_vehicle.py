@@ -123,10 +123,7 @@ def test_with_the_computed_torque_feedforward_the_largest_errors_sit_at_the_corn
         assert min(abs(t_max - 10.0), abs(t_max - 20.0)) < 2.0
 
 
-def test_finer_physics_substeps_change_the_result_little():
-    coarse = odv_env.simulate_pass(odv_env.zpath(), config=QUIET).error.std(axis=0)
-    fine = odv_env.simulate_pass(odv_env.zpath(), config=QUIET.replace(substeps=20)).error.std(axis=0)
-    np.testing.assert_allclose(coarse, fine, rtol=0.05)
+# (the sub-step convergence and the wheel loops' sampling rate: tests/odv_env/test_vehicle_physics.py)
 
 
 # ------------------------------------------------------------------ robustness and determinism
@@ -231,14 +228,20 @@ def test_perturbed_vehicles_stay_finite_on_the_zpath(mass, friction, noise):
 
 
 def test_the_rotated_steering_cosines_stay_those_of_the_steering_angles():
-    # The kernel rotates each wheel's (cos, sin) pair instead of recomputing it (speed); over a long
-    # pass with two full turns of the wheels it must not drift from the angle.
+    # The kernel rotates each wheel's heading (cos, sin) pair, and the chassis', instead of
+    # recomputing them (speed); over a long pass with two full turns of the wheels they must not
+    # drift from the angles, and the relative columns must be those of heading - theta.
     from odv_env import kernel
 
     trajectory = zc.trajectory("curvewithspin(0, 5, 1440, 1.5, 720);")
     stepper = odv_env.PassStepper(trajectory)
     stepper.run(np.zeros((trajectory.n, 3)))
-    wheel = stepper.wheel
-    assert np.min(np.abs(wheel[:, kernel.W_ANGLE])) > 2 * np.pi
+    wheel, body = stepper.wheel, stepper.body
+    assert np.min(np.abs(wheel[:, kernel.W_HEADING])) > 2 * np.pi
+    np.testing.assert_allclose(wheel[:, kernel.W_COS_HEADING], np.cos(wheel[:, kernel.W_HEADING]), atol=1e-10)
+    np.testing.assert_allclose(wheel[:, kernel.W_SIN_HEADING], np.sin(wheel[:, kernel.W_HEADING]), atol=1e-10)
+    np.testing.assert_allclose(wheel[:, kernel.W_ANGLE], wheel[:, kernel.W_HEADING] - body[kernel.B_THETA], atol=1e-12)
     np.testing.assert_allclose(wheel[:, kernel.W_COS], np.cos(wheel[:, kernel.W_ANGLE]), atol=1e-10)
     np.testing.assert_allclose(wheel[:, kernel.W_SIN], np.sin(wheel[:, kernel.W_ANGLE]), atol=1e-10)
+    np.testing.assert_allclose(body[[kernel.B_COS, kernel.B_SIN]],
+                               [np.cos(body[kernel.B_THETA]), np.sin(body[kernel.B_THETA])], atol=1e-10)
