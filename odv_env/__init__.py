@@ -4,7 +4,8 @@ The vehicle (parameters in `odv_env.params`, equations in the one kernel `odv_en
 Z-command path protocol (`odv_env.zcommands`), and drivers that run passes along a trajectory
 (`odv_env.simulator`): `simulate_pass` (whole pass), `simulate_batch` (many passes on all cores)
 and `PassStepper` (period by period, for the per-step environment); `Trial` runs successive passes
-as the `trial(u_ff) -> (error, u_fb)` callable of `ilc.run`. Scenarios (`odv_env.scenarios`: the
+as the `trial(u_ff) -> (error, u_fb)` callable of `ilc.run` (`run_ilc_batch`: many learning runs
+at once, their passes batched). The sensor-noise models are `odv_env.sensors`. Scenarios (`odv_env.scenarios`: the
 paper's Z-path and the generated train and test splits) feed the two Gymnasium environments
 (`odv_env.envs`), registered on import as `ODV-ZPath-v0` (one pass per episode) and
 `ODV-ZPathILC-v0` (trial to trial).
@@ -12,7 +13,7 @@ paper's Z-path and the generated train and test splits) feed the two Gymnasium e
 
 from .params import OuterLoopParams, SensorParams, SimConfig, VehicleParams, WheelControlParams
 from .simulator import PassResult, PassStepper, simulate_batch, simulate_pass
-from .trial import Trial, feedforward_bounds
+from .trial import Trial, feedforward_bounds, run_ilc_batch
 from .zcommands import ZPATH_SCRIPT, ZCommandError, Trajectory, format_script, parse, trajectory, zpath
 from .scenarios import SPLITS, Scenario, make_scenario, test_scenarios
 from .envs import ENV_IDS  # registers the Gymnasium ids (entry points: the env modules load on make)
@@ -33,6 +34,6 @@ def __getattr__(name: str):
 __all__ = [
     "ZPATH_SCRIPT", "ZCommandError", "Trajectory", "format_script", "parse", "trajectory", "zpath",
     "OuterLoopParams", "SensorParams", "SimConfig", "VehicleParams", "WheelControlParams",
-    "PassResult", "PassStepper", "simulate_batch", "simulate_pass", "Trial", "feedforward_bounds",
+    "PassResult", "PassStepper", "simulate_batch", "simulate_pass", "Trial", "feedforward_bounds", "run_ilc_batch",
     "SPLITS", "Scenario", "make_scenario", "test_scenarios", "ENV_IDS", "ZPathEnv", "ZPathILCEnv",
 ]

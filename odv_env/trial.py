@@ -1,5 +1,6 @@
 """One ILC trial on the vehicle: the `trial(u_ff) -> (error, u_fb, saturated)` callable `ilc` drives,
-and the feedforward bounds the vehicle's parameters imply.
+the feedforward bounds the vehicle's parameters imply, and many learning runs at once
+(`run_ilc_batch`: the passes of one iteration of every run in one batch on all cores).
 
 Pass i of a `Trial` draws its sensor noise from `numpy.random.default_rng([seed, i])`, so a trial
 sequence is reproducible from one integer and independent of whoever else draws random numbers.
@@ -8,15 +9,15 @@ The reproduction, the trial-to-trial environment and the benchmark all run passe
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass, field
-
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Callable, Sequence
 
 import numpy as np
 
 from .kernel import SAT_WHEEL_SPEED
 from .params import SimConfig
-from .simulator import PassResult, TrajectoryLike, simulate_pass
+from .simulator import PassResult, TrajectoryLike, simulate_batch, simulate_pass
 
 if TYPE_CHECKING:
     import ilc
@@ -68,3 +69,110 @@ def feedforward_bounds(config: SimConfig) -> "ilc.Bounds":
     radius = float(np.max(np.hypot(*np.asarray(v.wheel_positions_m, dtype=float).T)))
     rate = speed / radius
     return ilc.Bounds((-speed, -speed, -rate), (speed, speed, rate))
+
+
+class _PassBatcher:
+    """Collects one pass request from every learning run still going, then runs them in one
+    `simulate_batch` call (all cores) and hands each run its result.
+
+    Run r's pass i uses the noise seed (seeds[r], i), exactly as `Trial(seed=seeds[r])` does, so a
+    batched run gives the numbers of the same run on its own.
+    """
+
+    def __init__(self, trajectory: TrajectoryLike, configs: Sequence[SimConfig], seeds: Sequence[int],
+                 saturation_flags: int, on_batch: Callable[[int], None] | None) -> None:
+        self.trajectory, self.configs, self.seeds = trajectory, list(configs), list(seeds)
+        self.saturation_flags = saturation_flags
+        self.on_batch = on_batch
+        self.active = set(range(len(self.configs)))
+        self.passes = [0] * len(self.configs)
+        self.pending: dict[int, np.ndarray] = {}
+        self.results: dict[int, PassResult] = {}
+        self.error: BaseException | None = None
+        self.cond = threading.Condition()
+
+    def trial(self, r: int) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        def call(u_ff: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            with self.cond:
+                self.pending[r] = np.asarray(u_ff, dtype=np.float64)
+                self._maybe_run()
+                while r not in self.results and self.error is None:
+                    self.cond.wait()
+                if self.error is not None:
+                    raise RuntimeError("another learning run of the batch failed") from self.error
+                result = self.results.pop(r)
+            return result.error, result.u_fb, (result.saturation & self.saturation_flags) != 0
+        return call
+
+    def finished(self, r: int, error: BaseException | None = None) -> None:
+        with self.cond:
+            self.active.discard(r)
+            if error is not None and self.error is None:
+                self.error = error
+            self._maybe_run()
+            self.cond.notify_all()
+
+    def _maybe_run(self) -> None:
+        # called with the lock held: run when every active run has asked for its pass
+        if not self.pending or len(self.pending) < len(self.active) or self.error is not None:
+            return
+        runs = sorted(self.pending)
+        try:
+            results = simulate_batch(self.trajectory, np.stack([self.pending[r] for r in runs]),
+                                     [self.configs[r] for r in runs], [[self.seeds[r], self.passes[r]] for r in runs])
+        except BaseException as exc:  # noqa: BLE001 - handed to every waiting run
+            self.error = exc
+            self.cond.notify_all()
+            raise
+        for r, result in zip(runs, results):
+            self.results[r] = result
+            self.passes[r] += 1
+        self.pending.clear()
+        if self.on_batch is not None:
+            self.on_batch(len(runs))
+        self.cond.notify_all()
+
+
+def run_ilc_batch(trajectory: TrajectoryLike, configs: Sequence[SimConfig], schedule: "ilc.Schedule",
+                  iterations: int, seeds: int | Sequence[int] = 0, learner: "ilc.Learner | None" = None,
+                  saturation_flags: int = SAT_WHEEL_SPEED,
+                  on_batch: Callable[[int], None] | None = None) -> list["ilc.History"]:
+    """Run one ILC learning run (`ilc.run`) per config at once, on all cores; one History per config.
+
+    Each run is exactly ``ilc.run(Trial(trajectory, config, seed), schedule, iterations,
+    shape=(n, 3), dt=trajectory's, learner=learner)``, and gives the same numbers; but the passes
+    of one iteration of every run are simulated together in one `simulate_batch` call (numba's
+    threads), while each run's learning update (numpy) runs in its own Python thread between them.
+    ``seeds``: one for all runs or one per run; ``on_batch(k)`` is called after every batch of k
+    passes (a progress bar). ``schedule`` and ``learner`` must be stateless (the ``ilc`` rules and
+    ``ilc.Learner`` are), as every run uses them.
+    """
+    import ilc  # here, not at the top: `import odv_env` for the simulator alone stays light
+
+    configs = list(configs)
+    seeds = [seeds] * len(configs) if isinstance(seeds, (int, np.integer)) else list(seeds)
+    if len(seeds) != len(configs):
+        raise ValueError(f"seeds must be one int or one per config: {len(seeds)} seeds for {len(configs)} configs")
+    if not configs:
+        return []
+    batcher = _PassBatcher(trajectory, configs, seeds, saturation_flags, on_batch)
+    histories: list[ilc.History | None] = [None] * len(configs)
+    n = len(trajectory.t)
+    dt = float(np.asarray(trajectory.t)[1] - np.asarray(trajectory.t)[0])
+
+    def one(r: int) -> None:
+        try:
+            histories[r] = ilc.run(batcher.trial(r), schedule, iterations, shape=(n, 3), dt=dt, learner=learner)
+        except BaseException as exc:  # noqa: BLE001 - re-raised in the caller below
+            batcher.finished(r, exc)
+            raise
+        batcher.finished(r)
+
+    threads = [threading.Thread(target=one, args=(r,), daemon=True) for r in range(len(configs))]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    if batcher.error is not None:
+        raise batcher.error
+    return histories  # type: ignore[return-value]
