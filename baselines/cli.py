@@ -39,6 +39,29 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_sensitivity(args: argparse.Namespace) -> int:
+    from . import sensitivity
+
+    rows = sensitivity.variants()
+    _log(f"sensitivity: {len(rows)} variants (every estimate x0.8 and x1.25, the noise models), "
+         f"{args.iterations} iterations of the paper's rule on the Z-path (seed {args.seed})")
+    bar = None
+    if not (args.no_progress or args.json):
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(rows) * (args.iterations + 1), unit="pass", file=sys.stderr, desc="sensitivity")
+    try:
+        document = sensitivity.run_sensitivity(seed=args.seed, iterations=args.iterations,
+                                               progress=bar.update if bar is not None else None)
+    finally:
+        if bar is not None:
+            bar.close()
+    document = sensitivity.write_outputs(document, Path(args.out))
+    _log(f"sensitivity: wrote {args.out}/sensitivity.json, sensitivity.md and {len(document['figures'])} figures")
+    _emit(args, document, sensitivity.markdown(document))
+    return 0
+
+
 def cmd_train(args: argparse.Namespace) -> int:
     import os
 
@@ -152,6 +175,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="results/reproduce", help="folder for the JSON, Markdown and figures")
     p.add_argument("--json", action="store_true", help="print the result as one JSON document")
     p.set_defaults(handler=cmd_reproduce)
+
+    p = sub.add_parser("sensitivity", help="every estimated parameter x0.8 and x1.25: sigma_0 and sigma_5/sigma_0")
+    p.add_argument("--seed", type=int, default=0, help="sensor-noise seed (pass i uses (seed, i))")
+    p.add_argument("--iterations", type=_positive_int, default=5, help="ILC iterations after the first run")
+    p.add_argument("--out", default="results/sensitivity", help="folder for the JSON, Markdown and tornado figures")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (also off with --json)")
+    p.add_argument("--json", action="store_true", help="print the result as one JSON document")
+    p.set_defaults(handler=cmd_sensitivity)
 
     p = sub.add_parser("train", help="train a learned tuner with stable-baselines3")
     p.add_argument("--algo", default="ppo", help="ppo, sac, a2c, td3, ddpg (and sb3-contrib's if installed)")
