@@ -240,7 +240,8 @@ def wheel_movement(vbx, vby, omega, wheel_pos, speed_max, zero_speed, angle_ref,
     vby + omega*a_i). If any wheel would exceed `speed_max`, the whole twist is scaled down (every
     wheel by the same factor), so the direction of motion is kept. The steering target is the
     equivalent angle nearest the previous one: past 90 degrees the wheel flips by 180 degrees and
-    reverses its speed (shortest turn). Below `zero_speed` a wheel keeps its previous angle.
+    reverses its speed (shortest turn). Below `zero_speed` a wheel keeps its previous angle and its
+    speed is the commanded velocity's component along it.
     `angle_ref`, `cos_ref`, `sin_ref` hold the previous angle and its cosine and sine on entry.
     Returns the desaturation factor (1.0 when no wheel saturates).
     """
@@ -258,7 +259,9 @@ def wheel_movement(vbx, vby, omega, wheel_pos, speed_max, zero_speed, angle_ref,
         wy = scale * (vby + omega * wheel_pos[i, 0])
         speed = math.sqrt(wx * wx + wy * wy)
         if speed < zero_speed:
-            speed_ref[i] = 0.0
+            # Too slow to be worth steering for (mostly sensor noise at rest): keep the angle and
+            # drive at the command's projection onto the wheel's direction.
+            speed_ref[i] = cos_ref[i] * wx + sin_ref[i] * wy
             continue
         # The turn from the previous target, from the dot and cross products with its (cos, sin):
         # past 90 degrees (dot < 0) the wheel flips, so the turn stays within +-90 degrees.

@@ -104,12 +104,12 @@ class VehicleParams:
     Estimate."""
     drive_mass_kg: float = _estimate(30.0)
     """Drive train inertia reflected to the rim, as an equivalent mass. Estimate."""
-    drive_force_max_n: float = _estimate(400.0)
+    drive_force_max_n: float = _estimate(518.0)
     """Drive motor stall force at the rim (the torque-speed line's top; also its braking cap), per
-    wheel. Estimate."""
-    drive_no_load_speed_m_s: float = _estimate(3.0)
-    """Rim speed at which the drive motor's force falls to zero. Estimate (above the 2 m/s the
-    wheel movement routine commands at most)."""
+    wheel. Estimate, fitted to Table 1 (``scripts/calibrate.py``)."""
+    drive_no_load_speed_m_s: float = _estimate(5.17)
+    """Rim speed at which the drive motor's force falls to zero (above the 2 m/s the wheel movement
+    routine commands at most). Estimate, fitted to Table 1."""
     rolling_damping_n_per_m_s: float = _estimate(10.0)
     """Viscous rolling resistance per wheel. Estimate."""
     wheel_speed_max_m_s: float = _estimate(2.0)
@@ -120,10 +120,10 @@ class VehicleParams:
     """Steering viscous friction (between the assembly and the chassis). Estimate."""
     steer_torque_max_n_m: float = _estimate(60.0)
     """Steering motor stall torque (the torque-speed line's top; also its braking cap). Estimate."""
-    steer_no_load_rate_rad_s: float = _estimate(8.0)
-    """Steering rate at which the steering motor's torque falls to zero (458 deg/s; it steers at
-    about 390 deg/s against its damping; a design study found 90 deg/s made corners erratic).
-    Estimate."""
+    steer_no_load_rate_rad_s: float = _estimate(12.1)
+    """Steering rate at which the steering motor's torque falls to zero (693 deg/s; against its
+    friction it steers at most at 12.1 / (1 + 12.1 * 1.0 / 60) = 10 rad/s, 580 deg/s; a design
+    study found 90 deg/s made corners erratic). Estimate, fitted to Table 1."""
     gravity_m_s2: float = _sourced(9.81, "standard gravity (physics)")
     """Standard gravity."""
 
@@ -217,8 +217,11 @@ class WheelControlParams:
     """Scale each wheel's speed command by cos(steering error), clipped at 0, so that a wheel that is
     still turning does not push the chassis sideways (a design study found this made learning
     monotone). Design."""
-    zero_speed_m_s: float = _design(1e-3)
-    """Below this commanded rim speed a wheel keeps its last steering angle. Design."""
+    zero_speed_m_s: float = _design(0.05)
+    """Below this commanded wheel speed a wheel keeps its steering angle and drives at the command's
+    component along it. Design: at rest the outer loop's command is mostly sensor noise, and
+    steering after it (a 1 mm/s threshold) turned the wheels every which way at the start, whose
+    scrub torques twisted the chassis by up to 3 degrees on some noise seeds."""
 
     def __post_init__(self) -> None:
         zero_allowed = ("drive_kd_n_s2_per_m", "steer_ki_n_m_per_rad_s", "steer_kd_n_m_s_per_rad", "drive_ki_n_per_m")
@@ -231,11 +234,12 @@ class WheelControlParams:
 class OuterLoopParams:
     """The paper's outer loop (Fig. 4): PI on the inertial x, y, theta errors plus feedforward."""
 
-    kp_per_s: tuple[float, float, float] = _estimate((2.5, 2.5, 2.5))
-    """Proportional gains on (e_x, e_y, e_theta), in (m/s)/m and (rad/s)/rad. Estimate, calibrated
-    to Table 1 (the paper's PI structure is sourced, its gains are not given)."""
-    ki_per_s2: tuple[float, float, float] = _estimate((1.5625, 1.5625, 1.5625))
-    """Integral gains. Estimate, calibrated with kp."""
+    kp_per_s: tuple[float, float, float] = _estimate((2.11, 2.11, 4.65))
+    """Proportional gains on (e_x, e_y, e_theta), in (m/s)/m and (rad/s)/rad. Estimate, fitted to
+    Table 1 (``scripts/calibrate.py``; x and y share one gain): the paper's PI structure is sourced,
+    its gains are not given."""
+    ki_per_s2: tuple[float, float, float] = _estimate((2.31, 2.31, 0.60))
+    """Integral gains, in (m/s)/(m s) and (rad/s)/(rad s). Estimate, fitted with kp."""
     computed_torque_ff: bool = _design(False)
     """Add the reference velocity (the inverse of the integrator the outer loop sees) at the summing
     point: the paper's non-ILC baseline (Fig. 6). The ILC runs without it, as in the paper."""
@@ -263,16 +267,20 @@ class SensorParams:
     only by that model.
     """
 
-    position_noise_m: float = _estimate(0.005)
-    """Standard deviation of the white x and y measurement noise. Estimate (5 mm)."""
-    orientation_noise_rad: float = _estimate(math.radians(0.05))
-    """Standard deviation of the white orientation measurement noise. Estimate."""
+    position_noise_m: float = _estimate(0.0252)
+    """Standard deviation of the white x and y measurement noise (2.5 cm: a differential GPS fix
+    rather than odometry). Estimate, fitted to Table 1 (``scripts/calibrate.py``)."""
+    orientation_noise_rad: float = _estimate(math.radians(0.013))
+    """Standard deviation of the white orientation measurement noise (0.013 deg). Estimate, fitted
+    to Table 1."""
     model: str = _design("white")
     """``"white"`` or ``"gauss-markov"`` (white plus correlated). Design (per scenario)."""
-    markov_position_m: float = _estimate(0.005)
-    """Stationary standard deviation of the correlated x and y error. Estimate."""
-    markov_orientation_rad: float = _estimate(math.radians(0.05))
-    """Stationary standard deviation of the correlated orientation error. Estimate."""
+    markov_position_m: float = _estimate(0.0252)
+    """Stationary standard deviation of the correlated x and y error. Estimate (that of the white
+    noise)."""
+    markov_orientation_rad: float = _estimate(math.radians(0.013))
+    """Stationary standard deviation of the correlated orientation error. Estimate (that of the
+    white noise)."""
     markov_time_constant_s: float = _estimate(2.0)
     """Correlation time of the Gauss-Markov error (its autocorrelation is exp(-|lag| / this)).
     Estimate."""

@@ -13,7 +13,7 @@ from scipy.optimize import curve_fit
 import odv_env
 from odv_env import zcommands as zc
 from odv_env.kinematics import body_twist_from_wheels, wheel_setpoints
-from odv_env.params import OuterLoopParams, SensorParams, SimConfig, VehicleParams
+from odv_env.params import OuterLoopParams, SensorParams, SimConfig, VehicleParams, WheelControlParams
 
 QUIET = SimConfig(sensor=SensorParams(position_noise_m=0.0, orientation_noise_rad=0.0))
 
@@ -25,9 +25,16 @@ twists = st.tuples(st.floats(-1.0, 1.0), st.floats(-1.0, 1.0), st.floats(-0.6, 0
 @settings(deadline=None)  # the first example may load or compile the numba kernel
 @given(twists)
 def test_inverse_then_forward_kinematics_recovers_the_twist(twist):
-    angles, speeds, scale = wheel_setpoints(twist)
+    # Exactly up to the zero-speed band, where a wheel keeps its angle and realises only the
+    # command's component along it: within 2e-3 for a 1 mm/s band, within the band for the default.
+    fine = WheelControlParams(zero_speed_m_s=1e-3)
+    angles, speeds, scale = wheel_setpoints(twist, wheels=fine)
     assert scale == 1.0  # inside the speed limit
     np.testing.assert_allclose(body_twist_from_wheels(angles, speeds), twist, atol=2e-3)
+    angles, speeds, _ = wheel_setpoints(twist)
+    band = WheelControlParams().zero_speed_m_s
+    error = body_twist_from_wheels(angles, speeds) - np.asarray(twist)
+    assert np.all(np.abs(error[:2]) <= band) and abs(error[2]) <= band / 0.85
 
 
 def test_the_exact_twist_is_recovered_when_every_wheel_moves():
@@ -58,6 +65,11 @@ def test_a_wheel_keeps_its_angle_at_zero_speed():
     angles, speeds, _ = wheel_setpoints((0.0, 0.0, 0.0), previous)
     np.testing.assert_array_equal(angles, previous)
     np.testing.assert_array_equal(speeds, 0.0)
+    # below the zero-speed band it keeps its angle and drives the command's component along it
+    slow = (0.03, 0.02, 0.0)
+    angles, speeds, _ = wheel_setpoints(slow, previous)
+    np.testing.assert_array_equal(angles, previous)
+    np.testing.assert_allclose(speeds, 0.03 * np.cos(previous) + 0.02 * np.sin(previous), atol=1e-15)
 
 
 @settings(deadline=None)
