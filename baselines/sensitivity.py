@@ -13,7 +13,8 @@ Exceptions, each row saying what it did:
 * The noise models: a row ``sensor.model`` = ``"gauss-markov"`` (factor 1) switches the default
   white noise to white plus Gauss-Markov with the default ``markov_*`` values; the ``markov_*``
   estimates, which the white model does not use, are varied on top of that model (their rows
-  carry ``"model": "gauss-markov"``).
+  carry ``"model": "gauss-markov"``, and the table and figures compare them with the
+  ``sensor.model`` row).
 
 All runs go at once through ``odv_env.run_ilc_batch``: the passes of one iteration of every
 variant in one ``simulate_batch`` call on all cores, the learning updates per variant in numpy.
@@ -21,6 +22,7 @@ variant in one ``simulate_batch`` call on all cores, the learning updates per va
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 from typing import Any, Callable
 
@@ -88,13 +90,20 @@ def run_sensitivity(seed: int = 0, iterations: int = 5, base: SimConfig | None =
             "paper_ratio5": PAPER_RATIO}
 
 
+def reference_row(document: dict[str, Any], row: dict[str, Any]) -> dict[str, Any]:
+    """What a row is compared with: the baseline, or for the ``markov_*`` rows (varied under the
+    Gauss-Markov model) the row that switches that model on, so that their effect is their own."""
+    name = "sensor.model" if row.get("model") == "gauss-markov" else "baseline"
+    return next(r for r in document["rows"] if r["parameter"] == name)
+
+
 def ranked(document: dict[str, Any]) -> list[dict[str, Any]]:
     """One entry per varied parameter, ranked by its largest effect on any axis.
 
     The effect of a variant is the larger of |Δσ₀|/σ₀ and |Δ(σ₅/σ₀)| / (the paper's σ₅/σ₀), both
-    against the baseline: how far it moves each of item 5's targets, relative to the target.
+    against its reference (`reference_row`): how far it moves each of the calibration's targets,
+    relative to the target.
     """
-    base = next(r for r in document["rows"] if r["parameter"] == "baseline")
     by_param: dict[str, list[dict[str, Any]]] = {}
     for r in document["rows"]:
         if r["parameter"] != "baseline":
@@ -103,8 +112,9 @@ def ranked(document: dict[str, Any]) -> list[dict[str, Any]]:
     for name, rows in by_param.items():
         axis_effect = {}
         for k in AXIS_KEYS:
-            axis_effect[k] = max(max(abs(r["sigma0"][k] / base["sigma0"][k] - 1.0),
-                                     abs(r["ratio5"][k] - base["ratio5"][k]) / PAPER_RATIO[k]) for r in rows)
+            axis_effect[k] = max(max(abs(r["sigma0"][k] / reference_row(document, r)["sigma0"][k] - 1.0),
+                                     abs(r["ratio5"][k] - reference_row(document, r)["ratio5"][k]) / PAPER_RATIO[k])
+                                 for r in rows)
         entries.append({"parameter": name, "rows": sorted(rows, key=lambda r: r["factor"]), "effect": axis_effect,
                         "score": max(axis_effect.values())})
     return sorted(entries, key=lambda e: -e["score"])
@@ -116,7 +126,10 @@ def markdown(document: dict[str, Any]) -> str:
     s0, r5 = base["sigma0"], base["ratio5"]
     lines = [f"Baseline (defaults): σ₀ = {s0['x']:.4f} m, {s0['y']:.4f} m, {s0['theta_deg']:.4f}°; "
              f"σ₅/σ₀ = {r5['x']:.3f}, {r5['y']:.3f}, {r5['theta_deg']:.3f} (paper "
-             f"{PAPER_RATIO['x']:.3f}, {PAPER_RATIO['y']:.3f}, {PAPER_RATIO['theta_deg']:.3f}).", "",
+             f"{PAPER_RATIO['x']:.3f}, {PAPER_RATIO['y']:.3f}, {PAPER_RATIO['theta_deg']:.3f}). Δσ₀ is against "
+             "the baseline, or, for the `markov_*` rows (varied under the Gauss-Markov model), against the "
+             "`sensor.model` row; ranked by the largest effect on any axis (|Δσ₀|/σ₀ or |Δ(σ₅/σ₀)| over the "
+             "paper's σ₅/σ₀).", "",
              "| rank | parameter | factors | Δσ₀ x [%] | Δσ₀ y [%] | Δσ₀ θ [%] | σ₅/σ₀ x | σ₅/σ₀ y | σ₅/σ₀ θ |",
              "|---:|---|---|---:|---:|---:|---:|---:|---:|"]
     for i, e in enumerate(ranked(document), 1):
@@ -128,7 +141,8 @@ def markdown(document: dict[str, Any]) -> str:
             factors = "gauss-markov"
         cells = [str(i), f"`{e['parameter']}`", factors]
         for k in AXIS_KEYS:
-            cells.append(" / ".join(f"{100.0 * (r['sigma0'][k] / s0[k] - 1.0):+.1f}" for r in rows))
+            cells.append(" / ".join(f"{100.0 * (r['sigma0'][k] / reference_row(document, r)['sigma0'][k] - 1.0):+.1f}"
+                                    for r in rows))
         for k in AXIS_KEYS:
             cells.append(" / ".join(f"{r['ratio5'][k]:.3f}" for r in rows))
         lines.append("| " + " | ".join(cells) + " |")
@@ -145,18 +159,19 @@ def tornado(path: Path, document: dict[str, Any], axis: str) -> Path:
     from .io import save_figure
 
     base = next(r for r in document["rows"] if r["parameter"] == "baseline")
+    ref = functools.partial(reference_row, document)
     entries = sorted(ranked(document), key=lambda e: e["effect"][axis])
     labels = [e["parameter"] for e in entries]
     fig, panels = plt.subplots(1, 2, figsize=(11, 0.28 * len(entries) + 1.6), sharey=True)
     unit = {"x": "x", "y": "y", "theta_deg": "θ"}[axis]
     for panel, (title, value) in zip(panels, (
-            (f"σ₀ of {unit}: change [%]", lambda r: 100.0 * (r["sigma0"][axis] / base["sigma0"][axis] - 1.0)),
+            (f"σ₀ of {unit}: change [%]", lambda r: 100.0 * (r["sigma0"][axis] / ref(r)["sigma0"][axis] - 1.0)),
             (f"σ₅/σ₀ of {unit}: change (baseline {base['ratio5'][axis]:.3f}, paper {PAPER_RATIO[axis]:.3f})",
-             lambda r: r["ratio5"][axis] - base["ratio5"][axis]))):
+             lambda r: r["ratio5"][axis] - ref(r)["ratio5"][axis]))):
         for j, e in enumerate(entries):
             for r in e["rows"]:
                 low = r["factor"] < 1.0
-                panel.barh(j, value(r), color="tab:blue" if low else "tab:red", alpha=0.8, height=0.7,
+                panel.barh(j + (-0.18 if low else 0.18), value(r), color="tab:blue" if low else "tab:red", height=0.36,
                            label=("down (×0.8 / ×0.5)" if low else "up (×1.25 / ×2; model switch)") if j == 0 else None)
         panel.axvline(0.0, color="k", lw=0.8)
         panel.set_title(title, fontsize=9)

@@ -164,10 +164,20 @@ class Model:
         return sigma.reshape(len(points), len(self.seeds), self.iterations + 1, 3).mean(axis=1)
 
     def residuals(self, points: np.ndarray) -> np.ndarray:
-        """(p, 18) log residuals against Table 1."""
-        r = np.log(self.sigma(points) / TABLE_1)
-        r[:, 0] *= ITERATION_0_WEIGHT
-        return r.reshape(len(points), -1)
+        """(p, 18) weighted log residuals against Table 1 (what the fit minimises)."""
+        return weighted_residuals(self.sigma(points))
+
+
+def weighted_residuals(sigma: np.ndarray) -> np.ndarray:
+    """(..., 18): log(σ / Table 1) per figure, iteration 0's weighted by ITERATION_0_WEIGHT."""
+    r = np.log(np.asarray(sigma) / TABLE_1)
+    r[..., 0, :] *= ITERATION_0_WEIGHT
+    return r.reshape(r.shape[:-2] + (-1,))
+
+
+def weighted_cost(sigma: np.ndarray) -> float:
+    """The fit's objective: the sum of squared weighted log residuals."""
+    return float(np.sum(weighted_residuals(sigma) ** 2))
 
 
 def _to_values(z: np.ndarray) -> np.ndarray:
@@ -220,7 +230,7 @@ def fit(model: Model, samples: int, step: float, max_nfev: int, log: Callable[[s
     residual = np.log(sigma / TABLE_1)
     return {"values": values, "sigma": sigma, "residual": residual, "start_sigma": start_sigma,
             "grid_best": _to_values(z0), "grid_best_cost": float(costs[best]), "grid_points": len(points),
-            "cost": float(np.sum(residual ** 2)), "start_cost": float(np.sum(np.log(start_sigma / TABLE_1) ** 2)),
+            "cost": weighted_cost(sigma), "start_cost": weighted_cost(start_sigma),
             "nfev": int(result.nfev), "status": int(result.status), "message": str(result.message),
             "at_bound": [bool(abs(zi - lo) < 1e-3 or abs(zi - hi) < 1e-3) for zi, lo, hi in zip(z, low, high)]}
 
@@ -240,7 +250,8 @@ def goal(sigma: np.ndarray) -> dict:
 def markdown(doc: dict) -> str:
     lines = ["## Calibration", "",
              f"Fitted to all 18 figures of Table 1 (log residuals, seeds {doc['seeds']} averaged); "
-             f"cost (sum of squared log residuals) {doc['start_cost']:.3f} at the previous defaults, "
+             f"cost (sum of squared weighted log residuals) {doc['start_cost']:.3f} at the defaults of "
+             f"odv_env/params.py when this ran, "
              f"{doc['grid_best_cost']:.3f} at the best of {doc['grid_points']} coarse (Sobol) points, "
              f"{doc['cost']:.3f} fitted.", "",
              "| free estimate | range | fitted | why this range |", "|---|---|---:|---|"]

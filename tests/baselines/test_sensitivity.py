@@ -74,7 +74,7 @@ def test_the_ranked_table_orders_by_effect(document):
 
 def test_calibration_goal_check_and_residuals():
     table = calibrate.TABLE_1
-    assert calibrate.goal(table)["met"]
+    assert calibrate.goal(table)["met"] and calibrate.weighted_cost(table) == 0.0
     worse = table.copy()
     worse[0, 0] *= 1.2  # iteration 0 of x 20 % high, and its ratio lower
     g = calibrate.goal(worse)
