@@ -24,7 +24,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 
@@ -394,12 +394,6 @@ def _scale(value: Any, factor: float) -> Any:
     if isinstance(value, tuple):
         return tuple(_scale(v, factor) for v in value)
     return type(value)(value * factor) if isinstance(value, float) else value * factor
-
-
-def iter_values(config: SimConfig) -> Iterator[tuple[str, Any]]:
-    """(path, value) for every parameter of ``config``."""
-    for p in parameter_fields():
-        yield p.path, get_value(config, p.path)
 
 
 def _check_positive(obj: object, exclude: tuple[str, ...] = ()) -> None:

@@ -32,7 +32,7 @@ from .params import SensorParams
 __all__ = ["draw_noise", "gauss_markov"]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)  # nogil: simulate_batch draws the passes' noise on all cores
 def _gauss_markov_inplace(w: np.ndarray, phi: float, sigma: np.ndarray) -> None:
     """Turn standard normals w (n, 3) into the stationary Gauss-Markov process, in place."""
     n = w.shape[0]

@@ -54,7 +54,7 @@ class PassResult:
 
     @property
     def saturated(self) -> np.ndarray:
-        """(n,) bool: period k met an actuator limit (wheel speed, drive force or friction circle)."""
+        """(n,) bool: period k met an actuator limit (wheel speed, drive motor or friction ellipse)."""
         return self.saturation != 0
 
     @property

@@ -47,7 +47,7 @@ from scipy.optimize import least_squares
 import ilc
 import odv_env
 from odv_env import SimConfig
-from odv_env.params import with_value
+from odv_env.params import get_value, with_value
 
 TABLE_1 = np.array([
     [0.1852, 0.1057, 0.1436],
@@ -67,20 +67,17 @@ learning dominates the fit."""
 
 @dataclass(frozen=True)
 class Free:
-    """One free estimate: how to set it on a config, its plausible range, and why that range."""
+    """One free estimate: how to read it from and set it on a config, its plausible range, and why."""
 
     name: str
     low: float
     high: float
+    read: Callable[[SimConfig], float]
     apply: Callable[[SimConfig, float], SimConfig]
     why: str
 
     def value(self, config: SimConfig) -> float:
         return float(self.read(config))
-
-    @property
-    def read(self) -> Callable[[SimConfig], float]:
-        return _READERS[self.name]
 
 
 def _outer(config: SimConfig, field: str, axes: tuple[int, ...], value: float) -> SimConfig:
@@ -90,39 +87,32 @@ def _outer(config: SimConfig, field: str, axes: tuple[int, ...], value: float) -
     return config.replace(outer=dataclasses.replace(config.outer, **{field: tuple(values)}))
 
 
-FREE = (
-    Free("outer.kp_per_s[x,y]", 1.0, 8.0, lambda c, v: _outer(c, "kp_per_s", (0, 1), v),
-         "PI gains are not given; 1-8 s^-1 keeps the loop well below the wheels' ~10 Hz bandwidth"),
-    Free("outer.kp_per_s[theta]", 1.0, 8.0, lambda c, v: _outer(c, "kp_per_s", (2,), v), "as above, for θ"),
-    Free("outer.ki_per_s2[x,y]", 0.25, 16.0, lambda c, v: _outer(c, "ki_per_s2", (0, 1), v),
-         "from a lazy integrator to the PI zero at the crossover"),
-    Free("outer.ki_per_s2[theta]", 0.25, 16.0, lambda c, v: _outer(c, "ki_per_s2", (2,), v), "as above, for θ"),
-    Free("vehicle.drive_force_max_n", 250.0, 1000.0,
-         lambda c, v: with_value(c, "vehicle.drive_force_max_n", v),
-         "stall force at the rim of a drive sized for this vehicle: 0.25-1 of the wheel's friction limit"),
-    Free("vehicle.drive_no_load_speed_m_s", 2.5, 8.0,
-         lambda c, v: with_value(c, "vehicle.drive_no_load_speed_m_s", v),
-         "above the 2 m/s command limit, below a motor wound for four times the speed"),
-    Free("vehicle.steer_no_load_rate_rad_s", math.pi, 4.0 * math.pi,
-         lambda c, v: with_value(c, "vehicle.steer_no_load_rate_rad_s", v),
-         "180-720 deg/s: a design study found 90 deg/s made the corners erratic"),
-    Free("sensor.position_noise_m", 0.002, 0.04, lambda c, v: with_value(c, "sensor.position_noise_m", v),
-         "odometry (mm) to a differential GPS fix (cm)"),
-    Free("sensor.orientation_noise_rad", math.radians(0.005), math.radians(0.2),
-         lambda c, v: with_value(c, "sensor.orientation_noise_rad", v), "0.005-0.2 deg: gyro/compass grade"),
-)
+def _gain(field: str, axes: tuple[int, ...], low: float, high: float, why: str) -> Free:
+    label = "x,y" if axes == (0, 1) else "theta"
+    return Free(f"outer.{field}[{label}]", low, high, lambda c: getattr(c.outer, field)[axes[0]],
+                lambda c, v: _outer(c, field, axes, v), why)
 
-_READERS: dict[str, Callable[[SimConfig], float]] = {
-    "outer.kp_per_s[x,y]": lambda c: c.outer.kp_per_s[0],
-    "outer.kp_per_s[theta]": lambda c: c.outer.kp_per_s[2],
-    "outer.ki_per_s2[x,y]": lambda c: c.outer.ki_per_s2[0],
-    "outer.ki_per_s2[theta]": lambda c: c.outer.ki_per_s2[2],
-    "vehicle.drive_force_max_n": lambda c: c.vehicle.drive_force_max_n,
-    "vehicle.drive_no_load_speed_m_s": lambda c: c.vehicle.drive_no_load_speed_m_s,
-    "vehicle.steer_no_load_rate_rad_s": lambda c: c.vehicle.steer_no_load_rate_rad_s,
-    "sensor.position_noise_m": lambda c: c.sensor.position_noise_m,
-    "sensor.orientation_noise_rad": lambda c: c.sensor.orientation_noise_rad,
-}
+
+def _field(path: str, low: float, high: float, why: str) -> Free:
+    return Free(path, low, high, lambda c: get_value(c, path), lambda c, v: with_value(c, path, v), why)
+
+
+FREE = (
+    _gain("kp_per_s", (0, 1), 1.0, 8.0,
+          "PI gains are not given; 1-8 s^-1 keeps the loop well below the wheels' ~10 Hz bandwidth"),
+    _gain("kp_per_s", (2,), 1.0, 8.0, "as above, for θ"),
+    _gain("ki_per_s2", (0, 1), 0.25, 16.0, "from a lazy integrator to the PI zero at the crossover"),
+    _gain("ki_per_s2", (2,), 0.25, 16.0, "as above, for θ"),
+    _field("vehicle.drive_force_max_n", 250.0, 1000.0,
+           "stall force at the rim of a drive sized for this vehicle: 0.25-1 of the wheel's friction limit"),
+    _field("vehicle.drive_no_load_speed_m_s", 2.5, 8.0,
+           "above the 2 m/s command limit, below a motor wound for four times the speed"),
+    _field("vehicle.steer_no_load_rate_rad_s", math.pi, 4.0 * math.pi,
+           "180-720 deg/s: a design study found 90 deg/s made the corners erratic"),
+    _field("sensor.position_noise_m", 0.002, 0.04, "odometry (mm) to a differential GPS fix (cm)"),
+    _field("sensor.orientation_noise_rad", math.radians(0.005), math.radians(0.2), "0.005-0.2 deg: gyro/compass grade"),
+)
+"""The free estimates, in the order of the fitted vector."""
 
 
 def configure(values: np.ndarray, base: SimConfig | None = None) -> SimConfig:
