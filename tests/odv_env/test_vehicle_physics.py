@@ -225,13 +225,24 @@ def test_a_free_drive_runs_up_the_torque_speed_line_to_its_no_load_speed():
 # ------------------------------------------------------------------ integration and sampling
 
 
+def _sigma(configs: list[SimConfig], seeds: list[int]) -> np.ndarray:
+    """σ per axis of one Z-path pass per (config, seed), as (len(configs), len(seeds), 3)."""
+    runs = odv_env.simulate_batch(odv_env.zpath(), None, [c for c in configs for _ in seeds], seeds * len(configs))
+    return np.array([r.error.std(axis=0) for r in runs]).reshape(len(configs), len(seeds), 3)
+
+
+SEEDS = [0, 1, 2, 3]
+
+
 def test_substep_convergence_sigma_within_one_percent_of_a_20_times_finer_integration():
-    traj = odv_env.zpath()
+    # The integration error is what the mean over noise seeds keeps: within 1 % (measured: x, y
+    # -0.1 %, θ -0.4 %). A single pass's σ_θ also moves by up to about 1 % either way, from the
+    # discrete events at the corners (which way a wheel turns, when a tyre saturates) that a
+    # different rounding can shift: each seed within 2 %.
     base = SimConfig()
-    for seed in (0, 1, 2):
-        coarse = odv_env.simulate_pass(traj, config=base, seed=seed).error.std(axis=0)
-        fine = odv_env.simulate_pass(traj, config=base.replace(substeps=20 * base.substeps), seed=seed).error.std(axis=0)
-        np.testing.assert_allclose(coarse, fine, rtol=0.01)
+    coarse, fine = _sigma([base, base.replace(substeps=20 * base.substeps)], SEEDS)
+    np.testing.assert_allclose(coarse.mean(axis=0), fine.mean(axis=0), rtol=0.01)
+    np.testing.assert_allclose(coarse, fine, rtol=0.02)
 
 
 def test_the_wheel_loops_sample_at_their_own_rate_whatever_the_substeps():
@@ -254,14 +265,12 @@ def test_the_wheel_loops_sample_at_their_own_rate_whatever_the_substeps():
 
 
 def test_sigma_hardly_depends_on_the_wheel_loop_rate():
-    # The default 200 Hz against 1 kHz (the physics integrated finely for both): within 1 %.
-    traj = odv_env.zpath()
-    base = SimConfig().replace(substeps=40)
-    for seed in (0, 1):
-        sigma = [odv_env.simulate_pass(traj, config=base.replace(
-            wheels=dataclasses.replace(base.wheels, loop_rate_hz=rate)), seed=seed).error.std(axis=0)
-            for rate in (200.0, 1000.0)]
-        np.testing.assert_allclose(sigma[0], sigma[1], rtol=0.01)
+    # The default 200 Hz against 1 kHz, the physics integrated finely for both: the mean over the
+    # seeds within 1 % (measured: x, y -0.2 %, θ +0.45 %), each seed within 2 % (θ, as above).
+    fine = SimConfig().replace(substeps=40)
+    at_200, at_1k = _sigma([fine, fine.replace(wheels=dataclasses.replace(fine.wheels, loop_rate_hz=1000.0))], SEEDS)
+    np.testing.assert_allclose(at_200.mean(axis=0), at_1k.mean(axis=0), rtol=0.01)
+    np.testing.assert_allclose(at_200, at_1k, rtol=0.02)
 
 
 def test_a_wheel_loop_rate_that_does_not_divide_the_substeps_is_refused():
