@@ -65,6 +65,12 @@ from numba import njit, prange
 
 from .params import SimConfig, VehicleParams, load_transfer_coefficients, static_wheel_loads
 
+_JIT = dict(cache=True, error_model="numpy", fastmath={"contract"})
+"""numba options of every kernel function: no Python zero-division checks (no division here can
+meet a zero: every divisor is a positive parameter or bounded below), and fused multiply-adds
+(`contract` only: no reassociation, so the same code gives the same numbers wherever it is called
+from, stepped or whole; 14 % faster)."""
+
 # Indices into the flat parameter vector.
 P_DT = 0
 P_SUBSTEPS = 1  # physics sub-steps per control period
@@ -213,13 +219,13 @@ def _wheel_load_table(vehicle: VehicleParams) -> np.ndarray:
     return table
 
 
-@njit(cache=True, error_model="numpy", fastmath={"contract"})
+@njit(**_JIT)
 def wrap_angle(a: float) -> float:
     """Wrap an angle to (-pi, pi]."""
     return a - 2.0 * math.pi * math.ceil((a - math.pi) / (2.0 * math.pi))
 
 
-@njit(cache=True, error_model="numpy", fastmath={"contract"})
+@njit(**_JIT)
 def motor_limits(stall: float, slope: float, speed: float) -> tuple[float, float]:
     """(lowest, highest) torque of a motor with a linear torque-speed line, at this speed.
 
@@ -232,7 +238,7 @@ def motor_limits(stall: float, slope: float, speed: float) -> tuple[float, float
     return max(-stall, -stall - fall), min(stall, stall - fall)
 
 
-@njit(cache=True, error_model="numpy", fastmath={"contract"})
+@njit(**_JIT)
 def wheel_movement(vbx, vby, omega, wheel_pos, speed_max, zero_speed, angle_ref, speed_ref, cos_ref, sin_ref):
     """Body twist -> each wheel's steering angle and rim speed set-point (in place).
 
@@ -275,7 +281,7 @@ def wheel_movement(vbx, vby, omega, wheel_pos, speed_max, zero_speed, angle_ref,
     return scale
 
 
-@njit(cache=True, error_model="numpy", fastmath={"contract"})
+@njit(**_JIT)
 def _rotation(d):
     """cos and sin of a small turn d [rad]: for |d| < 0.05 (a sub-step's turn of a wheel or of the
     chassis is ~0.02 rad at most) these Taylor series are exact to rounding and much cheaper."""
@@ -286,7 +292,7 @@ def _rotation(d):
     return math.cos(d), math.sin(d)
 
 
-@njit(cache=True, error_model="numpy", fastmath={"contract"})
+@njit(**_JIT)
 def _wheel_loops(p, body, wheel, t_loop):
     """One sample of every wheel's PID loops: encoder readings in, motor commands held until the next.
 
@@ -330,7 +336,7 @@ def _wheel_loops(p, body, wheel, t_loop):
         wheel[i, W_SPEED_PREV] = speed
 
 
-@njit(cache=True, error_model="numpy", fastmath={"contract"})
+@njit(**_JIT)
 def _physics_substep(h, p, wheel_pos, body, wheel):
     """Motors, tyres and the rigid-body motion of chassis and steering assemblies over one sub-step h.
 
@@ -448,7 +454,7 @@ def _physics_substep(h, p, wheel_pos, body, wheel):
     return flags
 
 
-@njit(cache=True, error_model="numpy", fastmath={"contract"})
+@njit(**_JIT)
 def advance(k0, k1, ref_pose, ref_vel, u_ff, noise, p, wheel_pos, body, wheel, pi_integral,
             out_true, out_meas, out_error, out_u_fb, out_command, out_angle, out_speed, out_saturation):
     """Run control periods k0 .. k1-1 of a pass, updating the state arrays in place.
@@ -515,7 +521,7 @@ def advance(k0, k1, ref_pose, ref_vel, u_ff, noise, p, wheel_pos, body, wheel, p
         _relative_columns(body, wheel)
 
 
-@njit(cache=True, error_model="numpy", fastmath={"contract"})
+@njit(**_JIT)
 def _relative_columns(body, wheel):
     """After a period: renormalise the headings' rotated (cos, sin) (rounding would drift them
     slowly) and write the angles and rates relative to the chassis into their columns."""
@@ -533,7 +539,7 @@ def _relative_columns(body, wheel):
         wheel[i, W_SIN] = sb * c - cb * s
 
 
-@njit(cache=True, parallel=True, error_model="numpy", fastmath={"contract"})
+@njit(parallel=True, **_JIT)
 def advance_batch(ref_pose, ref_vel, u_ff, noise, p, wheel_pos, body, wheel, pi_integral,
                   out_true, out_meas, out_error, out_u_fb, out_command, out_angle, out_speed, out_saturation):
     """Whole passes for a batch (leading axis b on every array but the reference), in parallel."""

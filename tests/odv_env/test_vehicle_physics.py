@@ -51,7 +51,7 @@ def test_angular_momentum_is_conserved_without_ground_forces():
     j_chassis = v.yaw_inertia_kg_m2 - v.n_wheels * v.steer_inertia_kg_m2
     momentum, omega, steering, turned = [], [], [], 0.0
     last = stepper.wheel[:, kernel.W_ANGLE].copy()
-    for k in range(traj.n):
+    for _ in range(traj.n):
         stepper.step(np.zeros(3))
         w = stepper.wheel
         total = j_chassis * stepper.body[kernel.B_OMEGA] + v.steer_inertia_kg_m2 * np.sum(w[:, kernel.W_YAW_RATE])
