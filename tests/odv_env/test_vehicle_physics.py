@@ -246,22 +246,23 @@ def test_substep_convergence_sigma_within_one_percent_of_a_20_times_finer_integr
 
 
 def test_the_wheel_loops_sample_at_their_own_rate_whatever_the_substeps():
-    # At 100 Hz the wheel loops sample once per control period, at its start: after one period the
-    # steering and drive integrators hold exactly (error at t = 0) * 0.01 s however finely the
-    # physics is integrated in between.
+    # At 100 Hz the wheel loops sample once per control period, at its start, however finely the
+    # physics is integrated: the drive integrator grows by exactly (command - rim speed at that
+    # instant) * 0.01 s per period, the command being the period's set-point scaled by
+    # cos(set-point angle - angle at that instant).
     traj = zc.trajectory("translatewithspin(5, 5, 1, 45);")
     wheels = dataclasses.replace(WheelControlParams(), loop_rate_hz=100.0)
-    integrals = []
     for substeps in (4, 40):
         stepper = odv_env.PassStepper(traj, QUIET.replace(wheels=wheels, substeps=substeps))
-        stepper.step(np.zeros(3))
-        stepper.step(np.zeros(3))
-        integrals.append(stepper.wheel[:, [kernel.W_STEER_INTEGRAL, kernel.W_DRIVE_INTEGRAL]].copy())
-    assert np.any(integrals[0] != 0.0)
-    np.testing.assert_array_equal(integrals[0][:, 1], integrals[1][:, 1])  # the drive's first sample: rest
-    # the steering integrators: first sample at t = 0 (no error), the second at 0.01 s from the
-    # state the physics reached; the sampling instants are the same, only the state differs by O(h)
-    np.testing.assert_allclose(integrals[0][:, 0], integrals[1][:, 0], rtol=1e-3, atol=1e-9)
+        w = stepper.wheel
+        integral = np.zeros(6)
+        for _ in range(30):
+            speed, angle = w[:, kernel.W_SPEED].copy(), w[:, kernel.W_ANGLE].copy()
+            stepper.step(np.zeros(3))  # sets this period's set-points, then samples at its start
+            command = w[:, kernel.W_SPEED_REF] * np.maximum(np.cos(w[:, kernel.W_ANGLE_REF] - angle), 0.0)
+            integral += (command - speed) * 0.01
+            np.testing.assert_allclose(w[:, kernel.W_DRIVE_INTEGRAL], integral, rtol=1e-9, atol=1e-15)
+        assert np.all(integral > 0.0) and np.any(w[:, kernel.W_SPEED] > 0.1)  # it did drive
 
 
 def test_sigma_hardly_depends_on_the_wheel_loop_rate():
