@@ -4,6 +4,8 @@ argument types and odd script texts get clear answers."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import math
 
 import gymnasium as gym
@@ -23,9 +25,10 @@ ILC_MIN_SAMPLES = 202
 """ODV-ZPathILC-v0 filters with boxcars of up to N = 201 samples (T_L = 1 s), which ilc needs the
 pass to be at least as long as; shorter paths are not what this test is about."""
 
-_VEHICLE = ("mass_kg", "yaw_inertia_kg_m2", "friction_coefficient", "slip_stiffness_n_per_m_s", "drive_mass_kg",
-            "drive_force_max_n", "rolling_damping_n_per_m_s", "wheel_speed_max_m_s", "steer_inertia_kg_m2",
-            "steer_damping_n_m_s", "steer_torque_max_n_m", "steer_rate_max_rad_s")
+_VEHICLE = ("mass_kg", "yaw_inertia_kg_m2", "friction_coefficient", "longitudinal_stiffness_n",
+            "cornering_stiffness_n_per_rad", "cg_height_m", "drive_mass_kg", "drive_force_max_n",
+            "drive_no_load_speed_m_s", "rolling_damping_n_per_m_s", "wheel_speed_max_m_s", "steer_inertia_kg_m2",
+            "steer_damping_n_m_s", "steer_torque_max_n_m", "steer_no_load_rate_rad_s")
 _WHEELS = ("steer_kp_n_m_per_rad", "steer_kd_n_m_s_per_rad", "drive_kp_n_per_m_s", "drive_ki_n_per_m")
 
 
@@ -45,7 +48,11 @@ def configs(draw) -> SimConfig:
     outer = OuterLoopParams(kp_per_s=(kp,) * 3, ki_per_s2=(draw(st.floats(0.0, 1e5)),) * 3,
                             computed_torque_ff=draw(st.booleans()), anti_windup=draw(st.booleans()))
     sensor = SensorParams(position_noise_m=draw(st.floats(0.0, 10.0)), orientation_noise_rad=draw(st.floats(0.0, 10.0)))
-    return SimConfig(vehicle=vehicle, wheels=wheels, outer=outer, sensor=sensor, substeps=draw(st.integers(1, 8)))
+    # the wheel loops run at their own rate, a whole number of periods that divides the sub-steps
+    loops = draw(st.integers(1, 4))
+    wheels = dataclasses.replace(wheels, loop_rate_hz=100.0 * loops)
+    return SimConfig(vehicle=vehicle, wheels=wheels, outer=outer, sensor=sensor,
+                     substeps=loops * draw(st.integers(1, 3)))
 
 
 big = st.floats(-1e308, 1e308, allow_nan=False, allow_infinity=False)

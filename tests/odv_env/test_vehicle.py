@@ -13,7 +13,7 @@ from scipy.optimize import curve_fit
 import odv_env
 from odv_env import zcommands as zc
 from odv_env.kinematics import body_twist_from_wheels, wheel_setpoints
-from odv_env.params import OuterLoopParams, SensorParams, SimConfig, VehicleParams
+from odv_env.params import OuterLoopParams, SensorParams, SimConfig, VehicleParams, WheelControlParams
 
 QUIET = SimConfig(sensor=SensorParams(position_noise_m=0.0, orientation_noise_rad=0.0))
 
@@ -25,9 +25,16 @@ twists = st.tuples(st.floats(-1.0, 1.0), st.floats(-1.0, 1.0), st.floats(-0.6, 0
 @settings(deadline=None)  # the first example may load or compile the numba kernel
 @given(twists)
 def test_inverse_then_forward_kinematics_recovers_the_twist(twist):
-    angles, speeds, scale = wheel_setpoints(twist)
+    # Exactly up to the zero-speed band, where a wheel keeps its angle and realises only the
+    # command's component along it: within 2e-3 for a 1 mm/s band, within the band for the default.
+    fine = WheelControlParams(zero_speed_m_s=1e-3)
+    angles, speeds, scale = wheel_setpoints(twist, wheels=fine)
     assert scale == 1.0  # inside the speed limit
     np.testing.assert_allclose(body_twist_from_wheels(angles, speeds), twist, atol=2e-3)
+    angles, speeds, _ = wheel_setpoints(twist)
+    band = WheelControlParams().zero_speed_m_s
+    error = body_twist_from_wheels(angles, speeds) - np.asarray(twist)
+    assert np.all(np.abs(error[:2]) <= band) and abs(error[2]) <= band / 0.85
 
 
 def test_the_exact_twist_is_recovered_when_every_wheel_moves():
@@ -58,6 +65,11 @@ def test_a_wheel_keeps_its_angle_at_zero_speed():
     angles, speeds, _ = wheel_setpoints((0.0, 0.0, 0.0), previous)
     np.testing.assert_array_equal(angles, previous)
     np.testing.assert_array_equal(speeds, 0.0)
+    # below the zero-speed band it keeps its angle and drives the command's component along it
+    slow = (0.03, 0.02, 0.0)
+    angles, speeds, _ = wheel_setpoints(slow, previous)
+    np.testing.assert_array_equal(angles, previous)
+    np.testing.assert_allclose(speeds, 0.03 * np.cos(previous) + 0.02 * np.sin(previous), atol=1e-15)
 
 
 @settings(deadline=None)
@@ -123,10 +135,7 @@ def test_with_the_computed_torque_feedforward_the_largest_errors_sit_at_the_corn
         assert min(abs(t_max - 10.0), abs(t_max - 20.0)) < 2.0
 
 
-def test_finer_physics_substeps_change_the_result_little():
-    coarse = odv_env.simulate_pass(odv_env.zpath(), config=QUIET).error.std(axis=0)
-    fine = odv_env.simulate_pass(odv_env.zpath(), config=QUIET.replace(substeps=20)).error.std(axis=0)
-    np.testing.assert_allclose(coarse, fine, rtol=0.05)
+# (the sub-step convergence and the wheel loops' sampling rate: tests/odv_env/test_vehicle_physics.py)
 
 
 # ------------------------------------------------------------------ robustness and determinism
@@ -231,14 +240,20 @@ def test_perturbed_vehicles_stay_finite_on_the_zpath(mass, friction, noise):
 
 
 def test_the_rotated_steering_cosines_stay_those_of_the_steering_angles():
-    # The kernel rotates each wheel's (cos, sin) pair instead of recomputing it (speed); over a long
-    # pass with two full turns of the wheels it must not drift from the angle.
+    # The kernel rotates each wheel's heading (cos, sin) pair, and the chassis', instead of
+    # recomputing them (speed); over a long pass with two full turns of the wheels they must not
+    # drift from the angles, and the relative columns must be those of heading - theta.
     from odv_env import kernel
 
     trajectory = zc.trajectory("curvewithspin(0, 5, 1440, 1.5, 720);")
     stepper = odv_env.PassStepper(trajectory)
     stepper.run(np.zeros((trajectory.n, 3)))
-    wheel = stepper.wheel
-    assert np.min(np.abs(wheel[:, kernel.W_ANGLE])) > 2 * np.pi
+    wheel, body = stepper.wheel, stepper.body
+    assert np.min(np.abs(wheel[:, kernel.W_HEADING])) > 2 * np.pi
+    np.testing.assert_allclose(wheel[:, kernel.W_COS_HEADING], np.cos(wheel[:, kernel.W_HEADING]), atol=1e-10)
+    np.testing.assert_allclose(wheel[:, kernel.W_SIN_HEADING], np.sin(wheel[:, kernel.W_HEADING]), atol=1e-10)
+    np.testing.assert_allclose(wheel[:, kernel.W_ANGLE], wheel[:, kernel.W_HEADING] - body[kernel.B_THETA], atol=1e-12)
     np.testing.assert_allclose(wheel[:, kernel.W_COS], np.cos(wheel[:, kernel.W_ANGLE]), atol=1e-10)
     np.testing.assert_allclose(wheel[:, kernel.W_SIN], np.sin(wheel[:, kernel.W_ANGLE]), atol=1e-10)
+    np.testing.assert_allclose(body[[kernel.B_COS, kernel.B_SIN]],
+                               [np.cos(body[kernel.B_THETA]), np.sin(body[kernel.B_THETA])], atol=1e-10)
