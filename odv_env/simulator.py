@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Protocol, Sequence
+from typing import NamedTuple, Protocol, Sequence
 
 import numba
 import numpy as np
@@ -108,6 +108,33 @@ def _initial_state(start_pose: np.ndarray, n_wheels: int) -> tuple[np.ndarray, n
     return body, kernel.initial_wheel_state(n_wheels), np.zeros(3)
 
 
+class KernelArrays(NamedTuple):
+    """The arrays `kernel.advance` takes after (k0, k1), in its order: inputs, state, outputs.
+
+    A NamedTuple, so it is still a tuple: `kernel.advance(k0, k1, *arrays)` keeps the flat
+    arguments numba needs at the jitted boundary, while Python code reads fields by name.
+    Rows are periods (n), columns axes (3) or wheels (n_wheels).
+    """
+
+    ref_pose: np.ndarray
+    ref_vel: np.ndarray
+    u_ff: np.ndarray
+    noise: np.ndarray
+    params: np.ndarray
+    wheel_pos: np.ndarray
+    body: np.ndarray
+    wheel: np.ndarray
+    pi_integral: np.ndarray
+    true_pose: np.ndarray
+    pose: np.ndarray
+    error: np.ndarray
+    u_fb: np.ndarray
+    command: np.ndarray
+    wheel_angle: np.ndarray
+    wheel_speed: np.ndarray
+    saturation: np.ndarray
+
+
 class PassStepper:
     """Step through one pass period by period, over the same kernel as `simulate_pass`.
 
@@ -151,17 +178,35 @@ class PassStepper:
         kernel.advance(self.k, k_end, *self.kernel_arrays())
         self.k = k_end
 
-    def kernel_arrays(self) -> tuple[np.ndarray, ...]:
-        """The arrays `kernel.advance` takes after (k0, k1), in its order: inputs, state, outputs.
+    def kernel_arrays(self) -> KernelArrays:
+        """The arrays `kernel.advance` takes after (k0, k1), in its order (`KernelArrays`).
 
         For a caller that runs the kernel itself from its own jitted code (the per-step
         environment, where Python-level dispatch per period is what costs): it writes u_ff[k],
         calls `kernel.advance(k, k + 1, *arrays)` and then sets `self.k = k + 1`.
         """
         o = self._out
-        return (self.reference, self.reference_velocity, self.u_ff, self.noise, self.params, self.wheel_pos,
-                self.body, self.wheel, self.pi_integral, o["true_pose"], o["pose"], o["error"], o["u_fb"],
-                o["command"], o["wheel_angle"], o["wheel_speed"], o["saturation"])
+        return KernelArrays(self.reference, self.reference_velocity, self.u_ff, self.noise, self.params,
+                            self.wheel_pos, self.body, self.wheel, self.pi_integral, o["true_pose"], o["pose"],
+                            o["error"], o["u_fb"], o["command"], o["wheel_angle"], o["wheel_speed"],
+                            o["saturation"])
+
+    def use_arrays(self, arrays: KernelArrays) -> None:
+        """Copy this pass's arrays into `arrays` (same shapes) and run on those from now on.
+
+        For the batched per-period environment: it keeps every sub-environment's pass in rows of
+        shared padded arrays, so that one jitted call steps them all; `arrays` are views of those.
+        """
+        mine = self.kernel_arrays()
+        for name, src, dst in zip(KernelArrays._fields, mine, arrays):
+            if dst.shape != src.shape or dst.dtype != src.dtype:
+                raise ValueError(f"use_arrays: {name} must be {src.dtype} {src.shape}, got {dst.dtype} {dst.shape}")
+            dst[...] = src
+        (self.reference, self.reference_velocity, self.u_ff, self.noise, self.params, self.wheel_pos, self.body,
+         self.wheel, self.pi_integral) = arrays[:9]
+        for name, arr in zip(("true_pose", "pose", "error", "u_fb", "command", "wheel_angle", "wheel_speed",
+                              "saturation"), arrays[9:]):
+            self._out[name] = arr
 
     def step(self, u_ff_k: Sequence[float] | np.ndarray) -> dict[str, np.ndarray]:
         """Run one control period with feedforward u_ff_k; return that period's signals."""

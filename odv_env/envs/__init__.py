@@ -7,7 +7,9 @@
 
 ``gymnasium.make("ODV-ZPath-v0")`` works after ``import odv_env``; ``gymnasium.make(
 "odv_env:ODV-ZPath-v0")`` works in a fresh process (Gymnasium imports the module first), which is
-what subprocess vector environments need. Neither id has a TimeLimit: both end their episodes
+what subprocess vector environments need. ``gymnasium.make_vec(ID, num_envs=N)`` (mode
+``"vector_entry_point"``, the default for both ids) gives the native vector environments of
+:mod:`odv_env.envs.vector`: all cores, the same numbers as N single ones. Neither id has a TimeLimit: both end their episodes
 themselves (see each module's docstring).
 """
 
@@ -20,13 +22,17 @@ _ENTRY_POINTS = {
     "ODV-ZPath-v0": "odv_env.envs.zpath:ZPathEnv",
     "ODV-ZPathILC-v0": "odv_env.envs.zpath_ilc:ZPathILCEnv",
 }
+_VECTOR_ENTRY_POINTS = {
+    "ODV-ZPath-v0": "odv_env.envs.vector:make_zpath_vector",
+    "ODV-ZPathILC-v0": "odv_env.envs.vector:make_zpath_ilc_vector",
+}
 
 
 def register_envs() -> None:
     """Register both ids (idempotent: a second import or reload does not re-register)."""
     for env_id in ENV_IDS:
         if env_id not in registry:
-            register(id=env_id, entry_point=_ENTRY_POINTS[env_id])
+            register(id=env_id, entry_point=_ENTRY_POINTS[env_id], vector_entry_point=_VECTOR_ENTRY_POINTS[env_id])
 
 
 register_envs()

@@ -103,7 +103,7 @@ from .. import kernel
 from ..params import SimConfig
 from ..render import RENDER_MODES, PassRenderer
 from ..scenarios import SPLITS, Scenario, episode_scenario
-from ..simulator import PassResult, PassStepper
+from ..simulator import KernelArrays, PassResult, PassStepper
 from ..trial import AXES, INFO_SCALE, MAX_POSITION_ERROR_M, feedforward_bounds
 
 __all__ = ["ZPathEnv", "ACTION_LIMITS", "ERROR_SCALE", "PREVIEW_STEPS", "VELOCITY_WINDOW"]
@@ -217,7 +217,7 @@ class ZPathEnv(gym.Env[np.ndarray, np.ndarray]):
         self.trajectory = None
         self.noise_seed: int | None = None
         self._stepper: PassStepper | None = None
-        self._arrays: tuple[np.ndarray, ...] = ()
+        self._arrays: KernelArrays | None = None
         self._k = 0
         self._n = 0
         self._dt = 0.0
@@ -253,7 +253,7 @@ class ZPathEnv(gym.Env[np.ndarray, np.ndarray]):
         self._frame_every = max(1, round(1.0 / (self.metadata["render_fps"] * self._dt)))
         obs = np.empty(self._obs_dim, dtype=np.float32)
         a = self._arrays
-        _observe(-1, a[1], a[10], a[11], a[8], self._dt, self._preview, self._window, self._low, self._high, obs)
+        _observe(-1, a.ref_vel, a.pose, a.error, a.pi_integral, self._dt, self._preview, self._window, self._low, self._high, obs)
         if self.render_mode == "human":
             self.render()
         return obs, {"error": np.zeros(3), "t": 0.0, "noise_seed": self.noise_seed, "scenario": self.scenario.name}
@@ -270,7 +270,8 @@ class ZPathEnv(gym.Env[np.ndarray, np.ndarray]):
                          self._weights, self._low, self._high, obs, err)
         self._k = self._stepper.k = k + 1
         terminated = self._k >= self._n
-        info = {"error": err, "u_fb": self._arrays[12][k].copy(), "saturated": bool(self._arrays[16][k] & kernel.SAT_WHEEL_SPEED),
+        a = self._arrays
+        info = {"error": err, "u_fb": a.u_fb[k].copy(), "saturated": bool(a.saturation[k] & kernel.SAT_WHEEL_SPEED),
                 "t": k * self._dt}
         if not reward > self._lost_below:  # cheap: a lost pass costs at least this (NaN fails it too)
             reason = self._lost(reward, err)
@@ -289,7 +290,7 @@ class ZPathEnv(gym.Env[np.ndarray, np.ndarray]):
         if self._stepper is None:
             raise RuntimeError("call reset() before render()")
         st, k = self._stepper, self._k
-        track = self._arrays[9][:k]  # the true pose (a drawing, not an observation)
+        track = self._arrays.true_pose[:k]  # the true pose (a drawing, not an observation)
         return self._renderer.frame(st.reference, track, st.body[:3], st.wheel_pos, st.wheel[:, kernel.W_ANGLE],
                                     title=f"{self.scenario.name}  t = {k * self._dt:5.2f} s")
 

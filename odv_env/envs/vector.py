@@ -1,0 +1,348 @@
+"""Native vector environments for both ids: ``gymnasium.make_vec(ID, num_envs=N)``.
+
+Both are ``gymnasium.vector.SyncVectorEnv`` subclasses over N instances of the single
+environment (the exact single-env code, so sub-environment i with seed s + i gives the numbers of
+``gymnasium.make(ID)`` reset with that seed), with Gymnasium's next-step autoreset, per-sub-env
+seeding, ``render``, ``call``/``get_attr``/``set_attr`` and the vector info convention
+(``_add_info``) inherited; what they replace is *how the N steps run*:
+
+``ODV-ZPathILCVectorEnv`` (``ODV-ZPathILC-v0``)
+    A step is one LSI² update and one 3001-period pass per sub-environment, ~10 ms of work each.
+    The kernel's ``advance`` releases the GIL (``nogil=True``), and so do numpy's and scipy's FFTs
+    and filters, so the N sub-environments' steps (and resets: iteration 0 is a pass too) run on a
+    thread pool of ``num_threads`` workers (default ``numba.get_num_threads()``, i.e. the cores).
+    Threads rather than one batched kernel call: the update between passes (filter, DFT features,
+    projection) is a third of a step and runs per sub-environment anyway, and a thread per core
+    overlaps it with the other sub-environments' passes, which a single prange over the passes
+    would serialise behind it. Each thread owns whole sub-environments, so nothing is shared but
+    read-only trajectories and the thread-safe trajectory cache.
+
+``ZPathVectorEnv`` (``ODV-ZPath-v0``)
+    A step is one 0.01 s control period, ~1 us of kernel work: stepping sub-environments one by
+    one would cost a Python call each. Instead every sub-environment's pass lives in row i of
+    shared, padded arrays (``PassStepper.use_arrays``; paths of different lengths are padded, each
+    row keeps its own period k and length n), and one jitted call steps all N periods
+    (``_period`` of ``odv_env.envs.zpath``, i.e. ``kernel.advance`` and ``_observe``, on each row's
+    views) and gathers the step's info. The call is serial over the rows: a period is a couple of
+    microseconds, and a numba prange (or a second Python thread) per step measured slower, many
+    times so on a loaded machine, where waking the second thread waits for the scheduler. Autoreset resets the finished sub-environment (the single
+    env's ``reset``: scenario, noise seed, stepper) and moves its new arrays into its row, growing
+    the padding when a longer path comes. Lost passes end as in the single env (``info["reason"]``,
+    the bound's cost for every period left).
+"""
+
+from __future__ import annotations
+
+import functools
+from concurrent.futures import ThreadPoolExecutor
+from copy import deepcopy
+from typing import Any, Callable, Sequence
+
+import numba
+import numpy as np
+from gymnasium.vector import AutoresetMode, SyncVectorEnv
+from gymnasium.vector.utils import concatenate, iterate
+from numba import njit
+
+from .. import kernel
+from ..simulator import KernelArrays
+from .zpath import _period
+
+__all__ = ["ZPathILCVectorEnv", "ZPathVectorEnv", "make_zpath_ilc_vector", "make_zpath_vector"]
+
+
+def _check_num_envs(num_envs: Any) -> int:
+    if not (isinstance(num_envs, (int, np.integer)) and not isinstance(num_envs, bool) and num_envs >= 1):
+        raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
+    return int(num_envs)
+
+
+def _seeds(seed: int | Sequence[int | None] | None, n: int) -> list[int | None]:
+    """SyncVectorEnv's rule: None for all, seed + i for an int, or one per sub-environment."""
+    if seed is None:
+        return [None] * n
+    if isinstance(seed, (int, np.integer)):
+        return [int(seed) + i for i in range(n)]
+    seeds = list(seed)
+    if len(seeds) != n:
+        raise ValueError(f"If seeds are passed as a list the length must match num_envs={n} but got length={len(seeds)}.")
+    return seeds
+
+
+class ZPathILCVectorEnv(SyncVectorEnv):
+    """N ``ZPathILCEnv`` sub-environments stepped on a thread pool (see the module docstring)."""
+
+    def __init__(self, env_fns: Sequence[Callable[[], Any]], num_threads: int | None = None) -> None:
+        super().__init__(env_fns, copy=True, autoreset_mode=AutoresetMode.NEXT_STEP)
+        if num_threads is not None and not (isinstance(num_threads, (int, np.integer)) and num_threads >= 1):
+            raise ValueError(f"num_threads must be an int >= 1 or None (the cores), got {num_threads!r}")
+        workers = min(self.num_envs, int(num_threads or numba.get_num_threads()))
+        self.num_threads = workers
+        self._pool: ThreadPoolExecutor | None = ThreadPoolExecutor(workers, "odv-vec") if workers > 1 else None
+
+    def _map(self, fn: Callable[[int], Any], indices: Sequence[int]) -> list[Any]:
+        """fn(i) for every index, on the pool; results in order, the first exception re-raised."""
+        if self._pool is None or len(indices) < 2:
+            return [fn(i) for i in indices]
+        return list(self._pool.map(fn, indices))
+
+    def reset(self, *, seed: int | Sequence[int | None] | None = None,
+              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        seeds = _seeds(seed, self.num_envs)
+        options = dict(options) if options is not None else None
+        mask = np.ones(self.num_envs, dtype=bool)
+        if options is not None and "reset_mask" in options:
+            mask = options.pop("reset_mask")
+            if not (isinstance(mask, np.ndarray) and mask.shape == (self.num_envs,) and mask.dtype == np.bool_
+                    and mask.any()):
+                raise ValueError(f"options['reset_mask'] must be a bool array of shape ({self.num_envs},) with a "
+                                 f"True entry, got {mask!r}")
+        self._terminations[mask] = False
+        self._truncations[mask] = False
+        self._autoreset_envs[mask] = False
+        indices = np.flatnonzero(mask).tolist()
+        results = self._map(lambda i: self.envs[i].reset(seed=seeds[i], options=options), indices)
+        infos: dict[str, Any] = {}
+        for i, (obs, info) in zip(indices, results):
+            self._env_obs[i] = obs
+            infos = self._add_info(infos, info, i)
+        self._observations = concatenate(self.single_observation_space, self._env_obs, self._observations)
+        return deepcopy(self._observations), infos
+
+    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        actions = list(iterate(self.action_space, actions))
+        if len(actions) != self.num_envs:
+            raise ValueError(f"actions must have one row per sub-environment ({self.num_envs}), got {len(actions)}")
+        autoreset = self._autoreset_envs.copy()
+
+        def one(i: int) -> tuple:
+            env = self.envs[i]
+            if autoreset[i]:
+                obs, info = env.reset()
+                return obs, 0.0, False, False, info
+            return env.step(actions[i])
+
+        infos: dict[str, Any] = {}
+        for i, (obs, reward, terminated, truncated, info) in enumerate(self._map(one, range(self.num_envs))):
+            self._env_obs[i] = obs
+            self._rewards[i], self._terminations[i], self._truncations[i] = reward, terminated, truncated
+            infos = self._add_info(infos, info, i)
+        self._observations = concatenate(self.single_observation_space, self._env_obs, self._observations)
+        self._autoreset_envs = np.logical_or(self._terminations, self._truncations)
+        return (deepcopy(self._observations), np.copy(self._rewards), np.copy(self._terminations),
+                np.copy(self._truncations), infos)
+
+    def close_extras(self, **kwargs: Any) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+        super().close_extras(**kwargs)
+
+
+@njit(cache=True, nogil=True)
+def _step_rows(active, actions, limits, k, n, nw, dt, ref_pose, ref_vel, u_ff, noise, p, wheel_pos, body, wheel,
+               pi_integral, out_true, out_meas, out_error, out_u_fb, out_command, out_angle, out_speed,
+               out_saturation, preview, window, weights, low, high, obs, err, rewards, u_fb, saturated, t):
+    """Period k[i] of every active row i with action row i: ``_period`` on row i's views; k[i] += 1.
+
+    Row i's views are cut to its own path length n[i] and wheel count nw[i], so the padding is
+    never read and each row computes exactly what the single environment does (u = float64(a) *
+    limit, as ``ZPathEnv.step``). The step's info (u_fb, saturated, t) is gathered here too: per
+    step, the Python around this call is what costs. Returns -1, or the first active row whose
+    action is outside [-1, 1]^3 (NaN included), in which case nothing was run.
+    """
+    for i in range(active.shape[0]):
+        if active[i]:
+            for j in range(3):
+                if not (-1.0 <= actions[i, j] <= 1.0):
+                    return i
+    for i in range(active.shape[0]):
+        if not active[i]:
+            continue
+        m = n[i]
+        w = nw[i]
+        kk = k[i]
+        rewards[i] = _period(kk, np.float64(actions[i, 0]) * limits[0], np.float64(actions[i, 1]) * limits[1],
+                             np.float64(actions[i, 2]) * limits[2], ref_pose[i, :m], ref_vel[i, :m], u_ff[i, :m],
+                             noise[i, :m], p[i], wheel_pos[i, :w], body[i], wheel[i, :w], pi_integral[i],
+                             out_true[i, :m], out_meas[i, :m], out_error[i, :m], out_u_fb[i, :m], out_command[i, :m],
+                             out_angle[i, :m, :w], out_speed[i, :m, :w], out_saturation[i, :m], preview, window,
+                             weights, low, high, obs[i], err[i])
+        for j in range(3):
+            u_fb[i, j] = out_u_fb[i, kk, j]
+        saturated[i] = (out_saturation[i, kk] & kernel.SAT_WHEEL_SPEED) != 0
+        t[i] = kk * dt[i]
+        k[i] = kk + 1
+    return -1
+
+
+class ZPathVectorEnv(SyncVectorEnv):
+    """N ``ZPathEnv`` sub-environments whose periods run in one jitted call (see the module docstring)."""
+
+    def __init__(self, env_fns: Sequence[Callable[[], Any]]) -> None:
+        super().__init__(env_fns, copy=True, autoreset_mode=AutoresetMode.NEXT_STEP)
+        first = self.envs[0]
+        for env in self.envs[1:]:  # one set of jitted constants for every row
+            for name in ("_preview", "_window", "_weights", "_low", "_high", "action_limits"):
+                if not np.array_equal(getattr(env, name), getattr(first, name)):
+                    raise ValueError(f"ZPathVectorEnv: every sub-environment must have the same {name.lstrip('_')}")
+        self._limits = first.action_limits
+        n = self.num_envs
+        self._k = np.zeros(n, dtype=np.int64)  # the next period of each row
+        self._n = np.zeros(n, dtype=np.int64)  # the periods of each row's pass (cut short when it is lost)
+        self._nw = np.zeros(n, dtype=np.int64)
+        self._dt = np.zeros(n)
+        self._store: KernelArrays | None = None
+        self._capacity = (0, 0)  # (periods, wheels) the store holds per row
+
+    # ------------------------------------------------------------------ rows of the shared arrays
+
+    def _allocate(self, periods: int, wheels: int) -> None:
+        """A store of (periods, wheels) per row; the rows in use move over (a longer path came)."""
+        n, like = self.num_envs, self.envs[0]._arrays
+        if like is None:  # pragma: no cover - _adopt calls this after a reset
+            raise RuntimeError("reset a sub-environment first")
+        shapes = {"ref_pose": (periods, 3), "ref_vel": (periods, 3), "u_ff": (periods, 3), "noise": (periods, 3),
+                  "params": like.params.shape, "wheel_pos": (wheels, like.wheel_pos.shape[1]),
+                  "body": like.body.shape, "wheel": (wheels, like.wheel.shape[1]), "pi_integral": (3,),
+                  "true_pose": (periods, 3), "pose": (periods, 3), "error": (periods, 3), "u_fb": (periods, 3),
+                  "command": (periods, 3), "wheel_angle": (periods, wheels), "wheel_speed": (periods, wheels),
+                  "saturation": (periods,)}
+        store = KernelArrays(**{name: np.zeros((n, *shape), dtype=getattr(like, name).dtype)
+                                for name, shape in shapes.items()})
+        self._store, self._capacity = store, (periods, wheels)
+        for i, env in enumerate(self.envs):
+            if env._stepper is not None and self._n[i] > 0:
+                self._move(i)
+
+    def _row(self, i: int, periods: int, wheels: int) -> KernelArrays:
+        s = self._store
+        cut = {"wheel_pos": np.s_[i, :wheels], "wheel": np.s_[i, :wheels], "wheel_angle": np.s_[i, :periods, :wheels],
+               "wheel_speed": np.s_[i, :periods, :wheels], "params": np.s_[i], "body": np.s_[i],
+               "pi_integral": np.s_[i]}
+        return KernelArrays(*(arr[cut.get(name, np.s_[i, :periods])] for name, arr in zip(KernelArrays._fields, s)))
+
+    def _move(self, i: int) -> None:
+        env = self.envs[i]
+        stepper = env._stepper
+        stepper.use_arrays(self._row(i, stepper.n, stepper.wheel_pos.shape[0]))
+        env._arrays = stepper.kernel_arrays()
+
+    def _adopt(self, i: int) -> None:
+        """Sub-environment i was just reset: its pass moves into row i."""
+        env = self.envs[i]
+        periods, wheels = env._stepper.n, env._stepper.wheel_pos.shape[0]
+        self._k[i], self._n[i], self._nw[i], self._dt[i] = env._k, env._n, wheels, env._dt
+        if self._store is None or periods > self._capacity[0] or wheels > self._capacity[1]:
+            self._allocate(max(periods, self._capacity[0]), max(wheels, self._capacity[1]))  # moves row i too
+        else:
+            self._move(i)
+
+    def _sync(self) -> None:
+        """Tell the sub-environments where their passes are (for render, call, get_attr)."""
+        for i, env in enumerate(self.envs):
+            if env._stepper is not None and self._n[i] > 0:
+                env._k = env._stepper.k = int(self._k[i])
+                env._n = int(self._n[i])
+
+    # ------------------------------------------------------------------ gymnasium API
+
+    def reset(self, *, seed: int | Sequence[int | None] | None = None,
+              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        mask = None if options is None else options.get("reset_mask")
+        self._sync()  # a sub-env reset with trial=i reads its last scenario, not its position
+        self._env_obs = list(self._observations)  # SyncVectorEnv keeps the rows a reset mask leaves alone
+        obs, infos = super().reset(seed=seed, options=None if options is None else dict(options))
+        for i in (range(self.num_envs) if mask is None else np.flatnonzero(mask)):
+            self._adopt(int(i))
+        return obs, infos
+
+    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        if self._store is None:
+            raise RuntimeError("call reset() before step()")
+        n_envs = self.num_envs
+        autoreset = self._autoreset_envs
+        any_reset = bool(autoreset.any())
+        active = ~autoreset
+        a = np.asarray(actions)
+        if a.shape != (n_envs, 3) or a.dtype.kind not in "biuf":
+            raise ValueError(f"actions must be real numbers of shape ({n_envs}, 3) (one action per "
+                             f"sub-environment in [-1, 1]^3), got {a.dtype} {a.shape}")
+        if a.dtype != np.float32 and a.dtype != np.float64:
+            a = a.astype(np.float64)
+        obs = np.zeros((n_envs, self._observations.shape[1]), dtype=np.float32)
+        err, rewards, u_fb = np.zeros((n_envs, 3)), np.zeros(n_envs), np.zeros((n_envs, 3))
+        saturated, t = np.zeros(n_envs, dtype=bool), np.zeros(n_envs)
+        k_old = self._k.copy()
+        first = self.envs[0]
+        bad = _step_rows(active, a, self._limits, self._k, self._n, self._nw, self._dt, *self._store, first._preview,
+                         first._window, first._weights, first._low, first._high, obs, err, rewards, u_fb, saturated, t)
+        if bad >= 0:
+            what = "must be finite" if not np.all(np.isfinite(a[bad])) else "is outside the action space [-1, 1]^3"
+            raise ValueError(f"action of sub-environment {bad} {what}, got {a[bad]!r}")
+        terminations = self._k >= self._n
+        if any_reset:
+            terminations &= active
+        infos: dict[str, Any] = {}
+        if not autoreset.all():
+            infos = {"error": err, "_error": active.copy(), "u_fb": u_fb, "_u_fb": active.copy(),
+                     "saturated": saturated, "_saturated": active.copy(), "t": t, "_t": active}
+            if not (rewards[active] > first._lost_below).all():  # NaN fails it too, as in ZPathEnv
+                for i in np.flatnonzero(active & ~(rewards > first._lost_below)):
+                    env = self.envs[i]
+                    reason = env._lost(float(rewards[i]), err[i])
+                    if reason:
+                        env._n = int(self._n[i])
+                        rewards[i] = env._lost_reward(int(k_old[i]))
+                        terminations[i] = True
+                        self._n[i] = self._k[i]  # nothing after a lost pass
+                        infos = self._add_info(infos, {"reason": reason}, int(i))
+        if any_reset:
+            for i in np.flatnonzero(autoreset):
+                i = int(i)
+                ob, info = self.envs[i].reset()
+                self._adopt(i)
+                obs[i] = ob
+                infos = self._add_info(infos, info, i)
+        if self.render_mode == "human":
+            self._sync()
+            for i in np.flatnonzero(active):
+                env = self.envs[i]
+                if k_old[i] % env._frame_every == 0 or terminations[i]:
+                    env.render()
+        self._observations = obs
+        self._rewards = rewards
+        self._terminations = terminations
+        self._truncations = np.zeros(n_envs, dtype=bool)
+        self._autoreset_envs = terminations
+        return obs.copy(), rewards.copy(), terminations.copy(), self._truncations.copy(), infos
+
+    def render(self) -> tuple[Any, ...]:
+        self._sync()
+        return super().render()
+
+    def call(self, name: str, *args: Any, **kwargs: Any) -> tuple[Any, ...]:
+        self._sync()
+        return super().call(name, *args, **kwargs)
+
+    def get_attr(self, name: str) -> tuple[Any, ...]:
+        self._sync()
+        return super().get_attr(name)
+
+
+def _env_fns(cls_path: str, num_envs: int, kwargs: dict[str, Any]) -> list[Callable[[], Any]]:
+    module, name = cls_path.rsplit(":", 1)
+    import importlib
+
+    cls = getattr(importlib.import_module(module), name)
+    return [functools.partial(cls, **kwargs) for _ in range(_check_num_envs(num_envs))]
+
+
+def make_zpath_ilc_vector(num_envs: int = 1, num_threads: int | None = None, **kwargs: Any) -> ZPathILCVectorEnv:
+    """The ``vector_entry_point`` of ``ODV-ZPathILC-v0``: kwargs as ``gymnasium.make`` takes them."""
+    return ZPathILCVectorEnv(_env_fns("odv_env.envs.zpath_ilc:ZPathILCEnv", num_envs, kwargs), num_threads)
+
+
+def make_zpath_vector(num_envs: int = 1, **kwargs: Any) -> ZPathVectorEnv:
+    """The ``vector_entry_point`` of ``ODV-ZPath-v0``: kwargs as ``gymnasium.make`` takes them."""
+    return ZPathVectorEnv(_env_fns("odv_env.envs.zpath:ZPathEnv", num_envs, kwargs))

@@ -1,0 +1,165 @@
+"""The native vector environments (``gymnasium.make_vec(ID, num_envs=N)``): sub-environment i gives
+exactly what a single environment with seed s + i gives, through autoresets, lost passes, paths of
+different lengths and Gymnasium's info convention (compared against ``SyncVectorEnv`` over the
+single environments, and against the single environments themselves)."""
+
+from __future__ import annotations
+
+import functools
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode, SyncVectorEnv, VectorEnv
+
+import odv_env  # noqa: F401  (registers the ids)
+from odv_env.envs.vector import ZPathILCVectorEnv, ZPathVectorEnv
+from odv_env.envs.zpath import ZPathEnv
+from odv_env.envs.zpath_ilc import ZPathILCEnv
+from odv_env.params import SimConfig, VehicleParams
+
+ZPATH, ILC = "ODV-ZPath-v0", "ODV-ZPathILC-v0"
+SHORT = "translate(0.3,0,1);"  # 1 s: 101 periods
+ILC_PATH = "translate(1,0,2);translate(1,1,2);"  # 401 samples: room for the filter
+SHORTER = "translate(0,0.2,0.5);"  # 51 periods
+LIGHT_DRIVE = SimConfig(vehicle=VehicleParams(drive_mass_kg=1e-3))  # goes NaN at period 49: a lost pass
+HUGE_TURN = "translatewithspin(3,0,1,1e308);"  # -inf rewards: lost at once
+
+
+def assert_same(a, b, path=""):
+    """Equal to 1e-12, the same dtypes, the same keys (masks included)."""
+    if isinstance(a, dict):
+        assert isinstance(b, dict) and set(a) == set(b), (path, set(a) ^ set(b))
+        for key in a:
+            assert_same(a[key], b[key], f"{path}/{key}")
+        return
+    if isinstance(a, tuple):
+        assert isinstance(b, tuple) and len(a) == len(b), path
+        for j, (x, y) in enumerate(zip(a, b)):
+            assert_same(x, y, f"{path}[{j}]")
+        return
+    a, b = np.asarray(a), np.asarray(b)
+    assert a.dtype == b.dtype and a.shape == b.shape, (path, a.dtype, b.dtype, a.shape, b.shape)
+    if a.dtype == object:
+        assert (a == b).all(), path
+    else:
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12, err_msg=path)
+
+
+def run_both(native: VectorEnv, reference: VectorEnv, steps: int, seed: int, scale: float = 0.3) -> int:
+    """Step both with the same random actions; return how many sub-env episodes ended."""
+    rng = np.random.default_rng(seed)
+    assert_same(native.reset(seed=seed), reference.reset(seed=seed))
+    ended, lost = 0, 0
+    for _ in range(steps):
+        actions = (scale * rng.uniform(-1, 1, native.action_space.shape)).astype(np.float32)
+        got, want = native.step(actions), reference.step(actions)
+        assert_same(got, want)
+        ended += int(np.sum(got[2] | got[3]))
+        info = got[4]
+        lost += sum(bool(r) for r, m in zip(info.get("reason", ()), info.get("_reason", ())) if m)
+    return ended, lost
+
+
+def test_make_vec_gives_the_native_vector_envs_with_next_step_autoreset():
+    for env_id, cls in ((ZPATH, ZPathVectorEnv), (ILC, ZPathILCVectorEnv)):
+        envs = gym.make_vec(env_id, num_envs=2, vectorization_mode="vector_entry_point")
+        assert isinstance(envs, cls) and isinstance(envs, VectorEnv)
+        assert envs.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+        assert envs.num_envs == 2
+        envs.close()
+    with pytest.raises(ValueError, match="num_envs"):
+        gym.make_vec(ZPATH, num_envs=0, vectorization_mode="vector_entry_point")
+
+
+def test_zpath_batched_equals_sync_through_autoresets_lost_passes_and_different_lengths():
+    fns = [functools.partial(ZPathEnv, script=SHORT), functools.partial(ZPathEnv, script=SHORTER),
+           functools.partial(ZPathEnv, config=LIGHT_DRIVE), functools.partial(ZPathEnv, script=HUGE_TURN),
+           functools.partial(ZPathEnv, split="train")]
+    native, reference = ZPathVectorEnv(fns), SyncVectorEnv(fns)
+    ended, lost = run_both(native, reference, 260, seed=3)
+    assert ended >= 8 and lost >= 6  # the short paths end twice or more, the light drive and huge turn are lost
+    assert native.get_attr("_k") == reference.get_attr("_k")
+
+
+def test_zpath_sub_env_i_equals_a_single_env_seeded_s_plus_i():
+    n, seed, steps = 3, 11, 120
+    envs = gym.make_vec(ZPATH, num_envs=n, vectorization_mode="vector_entry_point", script=SHORT)
+    singles = [gym.make(ZPATH, script=SHORT) for _ in range(n)]
+    obs, _ = envs.reset(seed=seed)
+    for i, env in enumerate(singles):
+        np.testing.assert_array_equal(obs[i], env.reset(seed=seed + i)[0])
+    rng = np.random.default_rng(0)
+    pending = [False] * n
+    for _ in range(steps):
+        actions = rng.uniform(-0.5, 0.5, (n, 3)).astype(np.float32)
+        obs, reward, terminated, truncated, info = envs.step(actions)
+        for i, env in enumerate(singles):
+            if pending[i]:  # next-step autoreset: this step reset sub-env i
+                o, info_i = env.reset()
+                r, term = 0.0, False
+            else:
+                o, r, term, _, info_i = env.step(actions[i])
+            np.testing.assert_allclose(obs[i], o, rtol=0, atol=1e-12)
+            assert abs(reward[i] - r) <= 1e-12 and terminated[i] == term and not truncated[i]
+            np.testing.assert_allclose(info["error"][i], info_i["error"], rtol=0, atol=1e-12)
+            pending[i] = term
+    assert any(pending) or envs.get_attr("_k")[0] < 101
+
+
+def test_zpath_batched_reset_options_masks_and_bad_actions():
+    envs = gym.make_vec(ZPATH, num_envs=2, vectorization_mode="vector_entry_point", split="train")
+    reference = gym.make_vec(ZPATH, num_envs=2, vectorization_mode="sync", split="train")
+    for v in (envs, reference):
+        v.reset(seed=0, options={"scenario": 1})
+        v.step(np.zeros((2, 3), np.float32))
+    mask = np.array([False, True])
+    assert_same(envs.reset(options={"trial": 2, "reset_mask": mask}),
+                reference.reset(options={"trial": 2, "reset_mask": mask}))
+    a = np.full((2, 3), 0.1, np.float32)
+    assert_same(envs.step(a), reference.step(a))
+    with pytest.raises(ValueError, match="sub-environment 1 must be finite"):
+        envs.step(np.array([[0, 0, 0], [0, np.nan, 0]], np.float32))
+    with pytest.raises(ValueError, match="sub-environment 0 is outside"):
+        envs.step(np.array([[2, 0, 0], [0, 0, 0]], np.float32))
+    with pytest.raises(ValueError, match="shape"):
+        envs.step(np.zeros(3, np.float32))
+
+
+def test_zpath_batched_renders_every_sub_env():
+    envs = gym.make_vec(ZPATH, num_envs=2, vectorization_mode="vector_entry_point", script=SHORT,
+                        render_mode="rgb_array")
+    envs.reset(seed=0)
+    for _ in range(5):
+        envs.step(np.zeros((2, 3), np.float32))
+    frames = envs.render()
+    assert len(frames) == 2 and frames[0].ndim == 3 and frames[0].dtype == np.uint8
+    envs.close()
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_ilc_batched_equals_sync_and_single_envs(threads):
+    kwargs = {"split": "train", "iterations": 2}
+    fns = [functools.partial(ZPathILCEnv, **kwargs) for _ in range(3)]
+    native, reference = ZPathILCVectorEnv(fns, num_threads=threads), SyncVectorEnv(fns)
+    assert native.num_threads == threads
+    assert run_both(native, reference, 5, seed=7) == (6, 0)  # episodes of 2 steps, then the autoreset step
+    native.close()
+
+
+def test_ilc_sub_env_i_equals_a_single_env_seeded_s_plus_i():
+    n, seed = 3, 21
+    envs = gym.make_vec(ILC, num_envs=n, vectorization_mode="vector_entry_point", iterations=2, script=ILC_PATH)
+    obs, infos = envs.reset(seed=seed)
+    actions = np.tile(np.array([-0.5, -0.4], np.float32), (n, 1))
+    step = envs.step(actions)
+    for i in range(n):
+        env = gym.make(ILC, iterations=2, script=ILC_PATH)
+        o, info = env.reset(seed=seed + i)
+        np.testing.assert_allclose(obs[i], o, rtol=0, atol=1e-12)
+        assert infos["noise_seed"][i] == info["noise_seed"]
+        o, r, term, trunc, info = env.step(actions[i])
+        np.testing.assert_allclose(step[0][i], o, rtol=0, atol=1e-12)
+        assert abs(step[1][i] - r) <= 1e-12 and step[2][i] == term and step[3][i] == trunc
+        assert abs(step[4]["sigma"]["x"][i] - info["sigma"]["x"]) <= 1e-12
+    envs.close()
