@@ -250,7 +250,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-freq", type=_count, default=None, help="evaluate on `test` every N steps (default 2000)")
     p.add_argument("--eval-episodes", type=_count, default=None, help="episodes per evaluation (default 10)")
     p.add_argument("--checkpoint-freq", type=_count, default=None, help="checkpoint every N steps (default 2000)")
-    p.add_argument("--vec-env", choices=("subproc", "dummy"), default=None, help="default subproc")
+    p.add_argument("--vec-env", choices=("batched", "subproc", "dummy"), default=None,
+                   help="batched: the native vector env on all cores (default, the fastest); subproc: a process "
+                        "per env; dummy: one after another")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true")
     p.set_defaults(handler=cmd_train)

@@ -116,7 +116,7 @@ class TrainConfig:
     eval_freq: int = 2000
     n_eval_episodes: int = 10
     checkpoint_freq: int = 2000
-    vec_env: str = "subproc"
+    vec_env: str = "batched"
     hyperparams: dict[str, Any] = field(default_factory=dict)
 
     def resolve(self) -> "TrainConfig":
@@ -131,9 +131,13 @@ class TrainConfig:
             self.n_envs = int(self.hyperparams.get("n_envs", 1))
         if self.total_timesteps < 1 or self.n_envs < 1:
             raise ValueError(f"total_timesteps and n_envs must be >= 1, got {self.total_timesteps}, {self.n_envs}")
-        if self.vec_env not in ("dummy", "subproc"):
-            raise ValueError(f"vec_env must be 'dummy' or 'subproc', got {self.vec_env!r}")
+        if self.vec_env not in VEC_ENVS:
+            raise ValueError(f"vec_env must be one of {VEC_ENVS}, got {self.vec_env!r}")
         return self
+
+
+VEC_ENVS = ("batched", "subproc", "dummy")
+"""``--vec-env`` choices; the first is the default: the fastest (the README's Speed section)."""
 
 
 def _algo_kwargs(hyperparams: dict[str, Any]) -> tuple[str, dict[str, Any], dict[str, Any] | None]:
@@ -166,11 +170,32 @@ def _leave_interrupts_to_the_parent(env: Any) -> Any:
 
 
 def make_vec_env(env_id: str, n_envs: int, seed: int, env_kwargs: dict[str, Any], vec_env: str = "dummy"):
-    """Seeded vector env; subprocesses start with 'spawn' (safe with numba's and torch's threads)."""
+    """Seeded vector env of one of `VEC_ENVS`.
+
+    "batched": the id's native Gymnasium vector env (`gymnasium.make_vec`, vector entry point: all
+    cores in one process) behind `baselines.vec_env.GymnasiumVecEnv` and `VecMonitor`; sub-env i
+    sees what it sees in "dummy" (seed + i). "subproc": one process per env, started with 'spawn'
+    (safe with numba's and torch's threads). "dummy": all envs in this process, one after another.
+    """
     from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
+
+    import gymnasium as gym
 
     import odv_env
+
+    if vec_env == "batched":
+        spec = gym.spec(env_id)
+        if spec.vector_entry_point is None:
+            raise ValueError(f"--vec-env batched needs an id with a native vector env (vector_entry_point), "
+                             f"{env_id!r} has none: use subproc or dummy")
+        from .vec_env import GymnasiumVecEnv
+
+        venv = GymnasiumVecEnv(gym.make_vec(env_id, num_envs=n_envs, vectorization_mode="vector_entry_point",
+                                            **env_kwargs))
+        venv.seed(seed)
+        venv.action_space.seed(seed)
+        return VecMonitor(venv)
 
     # One thread per worker for BLAS/OpenMP: the envs are the parallelism; idle pool threads that
     # spin would steal the other core. Spawned workers read these when they start.
@@ -486,7 +511,10 @@ def train(config: TrainConfig, resume: bool = False, progress_bar: bool = True, 
     raw_venv = make_vec_env(config.env_id, config.n_envs, config.seed, config.env_kwargs, config.vec_env)
     eval_env = None
     try:
-        eval_env = make_vec_env(config.env_id, 1, config.seed + 10_000, config.eval_env_kwargs, "dummy")
+        # wrapped as the training env is (EvalCallback syncs VecNormalize through the same wrappers);
+        # a batched env of one gives the numbers of a dummy one
+        eval_kind = "batched" if config.vec_env == "batched" else "dummy"
+        eval_env = make_vec_env(config.env_id, 1, config.seed + 10_000, config.eval_env_kwargs, eval_kind)
         if normalize is not None:
             eval_env = VecNormalize(eval_env, training=False, norm_reward=False,
                                     **{k: v for k, v in normalize.items() if k != "norm_reward"})

@@ -10,7 +10,7 @@ seeding, ``render``, ``call``/``get_attr``/``set_attr`` and the vector info conv
     A step is one LSI² update and one 3001-period pass per sub-environment, ~10 ms of work each.
     The kernel's ``advance`` releases the GIL (``nogil=True``), and so do numpy's and scipy's FFTs
     and filters, so the N sub-environments' steps (and resets: iteration 0 is a pass too) run on a
-    thread pool of ``num_threads`` workers (default ``numba.get_num_threads()``, i.e. the cores).
+    thread pool of ``num_threads`` workers (default: the cores this process may use).
     Threads rather than one batched kernel call: the update between passes (filter, DFT features,
     projection) is a third of a step and runs per sub-environment anyway, and a thread per core
     overlaps it with the other sub-environments' passes, which a single prange over the passes
@@ -34,11 +34,11 @@ seeding, ``render``, ``call``/``get_attr``/``set_attr`` and the vector info conv
 from __future__ import annotations
 
 import functools
+import os
 from concurrent.futures import ThreadPoolExecutor
 from copy import deepcopy
 from typing import Any, Callable, Sequence
 
-import numba
 import numpy as np
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from gymnasium.vector.utils import concatenate, iterate
@@ -69,6 +69,14 @@ def _seeds(seed: int | Sequence[int | None] | None, n: int) -> list[int | None]:
     return seeds
 
 
+def _cores() -> int:
+    """The cores this process may run on (not numba's thread count: trainers pin that to 1)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not on Linux
+        return os.cpu_count() or 1
+
+
 class ZPathILCVectorEnv(SyncVectorEnv):
     """N ``ZPathILCEnv`` sub-environments stepped on a thread pool (see the module docstring)."""
 
@@ -76,7 +84,7 @@ class ZPathILCVectorEnv(SyncVectorEnv):
         super().__init__(env_fns, copy=True, autoreset_mode=AutoresetMode.NEXT_STEP)
         if num_threads is not None and not (isinstance(num_threads, (int, np.integer)) and num_threads >= 1):
             raise ValueError(f"num_threads must be an int >= 1 or None (the cores), got {num_threads!r}")
-        workers = min(self.num_envs, int(num_threads or numba.get_num_threads()))
+        workers = min(self.num_envs, int(num_threads or _cores()))
         self.num_threads = workers
         self._pool: ThreadPoolExecutor | None = ThreadPoolExecutor(workers, "odv-vec") if workers > 1 else None
 
