@@ -33,9 +33,10 @@ import ilc
 import odv_env
 
 from . import plots
-from .evaluate import (ENV_ID, ITERATIONS, EnvFactory, Episode, best_constant, env_factory, evaluate, scenario_indices,
+from .evaluate import (BEST_CONSTANT_GRID, ENV_ID, ITERATIONS, EnvFactory, Episode, best_constant, env_factory, evaluate, scenario_indices,
                        summarise)
 from .io import write_json, write_text
+from .parallel import map_ordered, progress, ticker
 from .tuners import PolicyTuner, make_schedule_tuner
 
 POLICIES_DIR = Path(__file__).parent / "policies"
@@ -99,10 +100,11 @@ def pi_ff_episode(split: str, scenario: int, seed: int, iterations: int) -> Epis
 
 
 def pi_only_episodes(split: str, episodes: int, seed: int, iterations: int,
-                     factory: EnvFactory | None = None) -> list[Episode]:
+                     factory: EnvFactory | None = None, workers: int | None = None,
+                     on_episode: Any = None) -> list[Episode]:
     tuner = make_schedule_tuner("constant:0,0")
     tuner.name = "pi-only"
-    return evaluate(tuner, split, episodes, seed, iterations, factory)
+    return evaluate(tuner, split, episodes, seed, iterations, factory, workers, on_episode)
 
 
 def learned_models(config: BenchmarkConfig) -> dict[str, list[Path]]:
@@ -191,9 +193,12 @@ def load_learned_tuners(config: BenchmarkConfig, log: Any = None) -> dict[str, l
 
 
 def run_benchmark(config: BenchmarkConfig, log: Any = None, out: Path | None = None,
-                  learned: dict[str, list[PolicyTuner]] | None = None) -> dict[str, Any]:
+                  learned: dict[str, list[PolicyTuner]] | None = None, workers: int | None = None,
+                  show_progress: bool = False) -> dict[str, Any]:
     """Evaluate every tuner on both splits; returns the JSON document (rows, comparisons, details).
-    `learned`: the tuners of `load_learned_tuners(config)`, if loaded already."""
+    `learned`: the tuners of `load_learned_tuners(config)`, if loaded already. Each tuner's
+    episodes run on `workers` threads (None: every core), with the numbers of a sequential run;
+    `show_progress`: a bar on stderr, one step per episode."""
     say = log or (lambda message: None)
     it = config.iterations
     factory = env_factory(config.env) if config.env is not None else None
@@ -203,20 +208,28 @@ def run_benchmark(config: BenchmarkConfig, log: Any = None, out: Path | None = N
     policies = load_learned_tuners(config, say) if learned is None else learned
     models = {name: [str(run) for run in runs] for name, runs in learned_models(config).items()}
     say(f"benchmark: best constant by grid search on train ({config.best_constant_episodes} scenarios)")
-    best = best_constant(config.best_constant_episodes, seed=0, iterations=it, cache=config.best_constant_cache,
-                         write_to=None if out is None else Path(out) / "best_constant.json", factory=factory)
+    grid_size = math.prod(len(v) for v in BEST_CONSTANT_GRID.values()) * config.best_constant_episodes
+    with progress(grid_size, "best constant: episodes", show_progress) as bar:
+        best = best_constant(config.best_constant_episodes, seed=0, iterations=it, cache=config.best_constant_cache,
+                             write_to=None if out is None else Path(out) / "best_constant.json", factory=factory,
+                             workers=workers, on_episode=ticker(bar))
     best_pair = (best["best"]["gamma"], best["best"]["t_l"])
     rows, comparisons, curves, schedules = [], [], {}, {}
+    tuners_per_split = 1 + (factory is None) + len(RULES) + sum(len(t) for t in policies.values())
+    bar = progress(sum(splits.values()) * tuners_per_split, "benchmark: episodes", show_progress)
+    tick = ticker(bar)
     for split, count in splits.items():
         say(f"benchmark: {split} split, {count} episodes per tuner")
-        results: dict[str, Any] = {"pi-only": pi_only_episodes(split, count, config.seed, it, factory)}
+        results: dict[str, Any] = {"pi-only": pi_only_episodes(split, count, config.seed, it, factory, workers, tick)}
         if factory is None:  # the computed-torque feedforward is the vehicle's
-            results["pi-ff"] = [pi_ff_episode(split, index, config.seed + e, it)
-                                for e, index in enumerate(scenario_indices(split, count))]
+            results["pi-ff"] = map_ordered(lambda job: pi_ff_episode(split, job[1], config.seed + job[0], it),
+                                           list(enumerate(scenario_indices(split, count))), workers, tick)
         for name in RULES:
-            results[name] = evaluate(make_schedule_tuner(name, best_pair), split, count, config.seed, it, factory)
+            results[name] = evaluate(make_schedule_tuner(name, best_pair), split, count, config.seed, it, factory,
+                                     workers, tick)
         for name, tuners in policies.items():
-            results[name] = [evaluate(tuner, split, count, config.seed, it, factory) for tuner in tuners]
+            results[name] = [evaluate(tuner, split, count, config.seed, it, factory, workers, tick)
+                             for tuner in tuners]
         for name, result in results.items():
             learned = name.startswith("rl-")
             episodes = [e for eps in result for e in eps] if learned else result
@@ -229,6 +242,7 @@ def run_benchmark(config: BenchmarkConfig, log: Any = None, out: Path | None = N
                                                             if i < len(e.settings)])))
                                             for i in range(it)]
         comparisons += compare(split, results, it)
+    bar.close()
     return {"rows": rows, "comparisons": comparisons, "best_constant": best["best"],
             "config": {"test_scenarios": config.test_scenarios, "paper_episodes": config.paper_episodes,
                        "seed": config.seed, "iterations": it,

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from .io import check_writable, dumps, remove_stale_temp_files
+from .parallel import progress, ticker
 
 Handler = Callable[[argparse.Namespace], int]
 USER_ERRORS = (OSError, ValueError)
@@ -35,6 +36,11 @@ def _emit(args: argparse.Namespace, document: dict, summary: str) -> None:
         print(dumps(document))
     else:
         print(summary)
+
+
+def _show_progress(args: argparse.Namespace) -> bool:
+    """A progress bar on stderr unless --no-progress, or --json (a machine reads the output)."""
+    return not (getattr(args, "no_progress", False) or getattr(args, "json", False))
 
 
 def _prepare_out(out: str | Path) -> Path:
@@ -57,7 +63,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     out = _prepare_out(args.out)
     _log(f"reproduce: Z-path, paper settings, {args.iterations} iterations; long run {args.long_iterations} "
          f"iterations (seed {args.seed})")
-    result = reproduce.reproduce(seed=args.seed, iterations=args.iterations, long_iterations=args.long_iterations)
+    result = reproduce.reproduce(seed=args.seed, iterations=args.iterations, long_iterations=args.long_iterations,
+                                 show_progress=_show_progress(args))
     document = reproduce.write_outputs(result, out)
     _log(f"reproduce: wrote {args.out}/reproduce.json, reproduce.md and {len(document['figures'])} figures")
     _emit(args, document, reproduce.markdown_table(document) + "\n" + reproduce.long_run_table(document))
@@ -87,7 +94,7 @@ def cmd_train(args: argparse.Namespace) -> int:
          + (" (resume)" if args.resume else " (overwrite)" if args.overwrite else ""))
     try:
         with contextlib.redirect_stdout(sys.stderr):  # the progress bar and sb3's logs; stdout is the result's
-            summary = train(config, resume=args.resume, overwrite=args.overwrite, progress_bar=not args.no_progress)
+            summary = train(config, resume=args.resume, overwrite=args.overwrite, progress_bar=_show_progress(args))
     except KeyboardInterrupt:
         return 130
     _emit(args, summary, f"trained {summary['num_timesteps']} steps in {summary['wall_time_s']:.1f} s "
@@ -107,7 +114,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     _log(f"evaluate: {tuner.name} on {args.split}, {args.episodes} episodes, seed {args.seed}")
     factory = evaluate.env_factory(args.env) if args.env else None
     split = args.split if factory is None else "custom"
-    episodes = evaluate.evaluate(tuner, split, args.episodes, args.seed, args.iterations, factory)
+    with progress(args.episodes, f"evaluate {tuner.name}: episodes", _show_progress(args)) as bar:
+        episodes = evaluate.evaluate(tuner, split, args.episodes, args.seed, args.iterations, factory,
+                                     on_episode=ticker(bar))
     summary = evaluate.summarise(episodes, args.iterations)
     document = {"tuner": tuner.name, "split": split, **({"env": args.env} if args.env else {}), **summary,
                 "episodes": evaluate.episodes_to_json(episodes)}
@@ -133,7 +142,8 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     config = make(**overrides, rules_only=args.rules_only, trust_pickle=args.trust_pickle, env=args.env)
     learned = benchmark.load_learned_tuners(config, log=_log)  # bad or missing policies: an error now
     out = _prepare_out(args.out)
-    document = benchmark.write_outputs(benchmark.run_benchmark(config, log=_log, out=out, learned=learned), out)
+    document = benchmark.write_outputs(benchmark.run_benchmark(config, log=_log, out=out, learned=learned,
+                                                               show_progress=_show_progress(args)), out)
     _log(f"benchmark: wrote {args.out}/benchmark.json, .md, .csv and {len(document['figures'])} figures")
     _emit(args, document, benchmark.markdown(document))
     return 0
@@ -170,7 +180,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     try:
         # Ray Tune prints its progress on stdout: keep stdout for the result alone.
         with contextlib.redirect_stdout(sys.stderr):
-            document = sweep.run_sweep(config, out, address=args.address, resume=args.resume, log=_log)
+            document = sweep.run_sweep(config, out, address=args.address, resume=args.resume, log=_log,
+                                       show_progress=_show_progress(args))
     except sweep.SweepError as exc:
         _log(f"sweep: {exc}")
         return 2
@@ -232,6 +243,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--long-iterations", type=_count, default=500, help="iterations of the long run")
     p.add_argument("--out", default="results/reproduce", help="folder for the JSON, Markdown and figures")
     p.add_argument("--json", action="store_true", help="print the result as one JSON document")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr (--json implies it)")
     p.set_defaults(handler=cmd_reproduce)
 
     p = add("train", help="train a learned tuner with stable-baselines3")
@@ -253,8 +265,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--vec-env", choices=("batched", "subproc", "dummy"), default=None,
                    help="batched: the native vector env on all cores (default, the fastest); subproc: a process "
                         "per env; dummy: one after another")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr (--json implies it)")
     p.set_defaults(handler=cmd_train)
 
     p = add("evaluate", help="evaluate one tuner on a split")
@@ -268,6 +280,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--best-constant-cache", default=None, help="JSON of a previous grid search")
     p.add_argument("--trust-pickle", action="store_true", help=TRUST_PICKLE_HELP)
     p.add_argument("--json", action="store_true")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr (--json implies it)")
     p.set_defaults(handler=cmd_evaluate)
 
     p = add("benchmark", help="rule-based against learned tuning, with 95 %% intervals")
@@ -282,6 +295,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trust-pickle", action="store_true", help=TRUST_PICKLE_HELP)
     p.add_argument("--out", default="results/benchmark")
     p.add_argument("--json", action="store_true")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr (--json implies it)")
     p.set_defaults(handler=cmd_benchmark)
 
     p = add("convert", help="convert a stable-baselines3 run (model.zip, vecnormalize.pkl) to the safe format")
@@ -301,6 +315,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--num-cpus", type=_count, default=None, help="CPUs of the local Ray (default all)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted sweep in --out")
     p.add_argument("--json", action="store_true")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr (--json implies it)")
     p.set_defaults(handler=cmd_sweep)
     return parser
 

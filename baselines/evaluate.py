@@ -31,6 +31,7 @@ import odv_env  # noqa: F401  (registers the environment ids)
 from odv_env.envs.zpath_ilc import UPDATES
 
 from .io import read_json, write_json
+from .parallel import map_ordered
 from .tuners import Tuner, make_schedule_tuner
 
 ENV_ID = "ODV-ZPathILC-v0"
@@ -143,12 +144,19 @@ def scenario_indices(split: str, episodes: int) -> list[int]:
 
 
 def evaluate(tuner: Tuner, split: str, episodes: int, seed: int = 0, iterations: int = ITERATIONS,
-             factory: EnvFactory | None = None) -> list[Episode]:
+             factory: EnvFactory | None = None, workers: int | None = None,
+             on_episode: Callable[[], Any] | None = None) -> list[Episode]:
     """`episodes` episodes: scenario e of the split (the paper split repeats its one scenario with
     fresh noise), noise from reset(seed=seed + e). With `factory`, episode e is that environment's
-    reset(seed=seed + e) (`split` is then only a label)."""
-    return [run_episode(tuner, split, index, seed + e, iterations, factory=factory)
-            for e, index in enumerate(scenario_indices(split, episodes))]
+    reset(seed=seed + e) (`split` is then only a label).
+
+    The episodes run on `workers` threads (None: every core; `baselines.parallel`): each has its own
+    environment and seed, and the tuners keep no state between calls (a rule reads the env's
+    history, a policy is a frozen network), so the episodes are those of a sequential run.
+    `on_episode` is called as each one finishes (a progress bar)."""
+    jobs = list(enumerate(scenario_indices(split, episodes)))
+    return map_ordered(lambda job: run_episode(tuner, split, job[1], seed + job[0], iterations, factory=factory),
+                       jobs, workers, on_episode)
 
 
 def summarise(episodes: Sequence[Episode], iterations: int = ITERATIONS) -> dict[str, Any]:
@@ -170,7 +178,8 @@ def summarise(episodes: Sequence[Episode], iterations: int = ITERATIONS) -> dict
 
 def best_constant(episodes: int = 8, seed: int = 0, iterations: int = ITERATIONS,
                   grid: dict[str, Sequence[float]] | None = None, cache: str | Path | None = None,
-                  write_to: str | Path | None = None, factory: EnvFactory | None = None) -> dict[str, Any]:
+                  write_to: str | Path | None = None, factory: EnvFactory | None = None,
+                  workers: int | None = None, on_episode: Callable[[], Any] | None = None) -> dict[str, Any]:
     """Grid search of a constant (γ, T_L) on the `train` split, scored by the mean AUC.
 
     Uses train scenarios 0..episodes-1 (never `test`). With `cache`, a previous result for the same
@@ -192,7 +201,8 @@ def best_constant(episodes: int = 8, seed: int = 0, iterations: int = ITERATIONS
     scores = []
     for gamma, t_l in itertools.product(grid["gamma"], grid["t_l"]):
         tuner = make_schedule_tuner(f"constant:{gamma},{t_l}")
-        summary = summarise(evaluate(tuner, "train", episodes, seed, iterations, factory), iterations)
+        summary = summarise(evaluate(tuner, "train", episodes, seed, iterations, factory, workers, on_episode),
+                            iterations)
         scores.append({"gamma": gamma, "t_l": t_l, "auc": summary["auc"]["mean"],
                        "final_sigma": summary["final_sigma"]["mean"], "diverged_share": summary["diverged_share"]})
     # Divergence disqualifies; among the rest the lowest AUC wins.

@@ -9,7 +9,7 @@ degrees (Table 1 does not state its unit; degrees is the likely one, see the REA
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -19,6 +19,7 @@ from odv_env import OuterLoopParams, SimConfig, Trial, feedforward_bounds
 
 from . import plots
 from .io import write_json, write_text
+from .parallel import map_ordered, progress, ticker
 from .tuners import PlainUpdateRule
 
 TABLE_1 = np.array([
@@ -66,21 +67,36 @@ def long_run_laws(config: SimConfig | None = None) -> dict[str, tuple[ilc.Schedu
 
 
 def run_ilc(trajectory: odv_env.Trajectory, schedule: ilc.Schedule, iterations: int, seed: int,
-            config: SimConfig | None = None, learner: ilc.Learner | None = None) -> tuple[ilc.History, Trial]:
-    """Run `iterations` ILC updates on the vehicle, pass i seeded by (seed, i)."""
+            config: SimConfig | None = None, learner: ilc.Learner | None = None,
+            on_pass: Callable[[], Any] | None = None) -> tuple[ilc.History, Trial]:
+    """Run `iterations` ILC updates on the vehicle, pass i seeded by (seed, i); `on_pass` after each pass."""
     trial = Trial(trajectory, config or SimConfig(), seed=seed)
-    history = ilc.run(trial, schedule, iterations, shape=(trajectory.n, 3), dt=trajectory.dt, learner=learner)
+
+    def counted(u_ff: np.ndarray) -> tuple[np.ndarray, ...]:
+        result = trial(u_ff)
+        on_pass()
+        return result
+
+    history = ilc.run(trial if on_pass is None else counted, schedule, iterations, shape=(trajectory.n, 3),
+                      dt=trajectory.dt, learner=learner)
     return history, trial
 
 
-def reproduce(seed: int = 0, iterations: int = 5, long_iterations: int = 500) -> dict[str, Any]:
-    """Compute the reproduction (no files written); returns the JSON document and the passes to plot."""
+def reproduce(seed: int = 0, iterations: int = 5, long_iterations: int = 500, workers: int | None = None,
+              show_progress: bool = False) -> dict[str, Any]:
+    """Compute the reproduction (no files written); returns the JSON document and the passes to plot.
+
+    The long runs (one per law, independent) run on `workers` threads (None: every core; see
+    `baselines.parallel`), with the numbers of a sequential run; `show_progress`: a bar of passes."""
+    laws = long_run_laws()
+    bar = progress(iterations + 1 + len(laws) * (long_iterations + 1), "reproduce: passes", show_progress)
+    tick = ticker(bar)
     trajectory = odv_env.zpath()
     pi_only = odv_env.simulate_pass(trajectory, config=SimConfig(), seed=[seed, 0])
     with_ff = odv_env.simulate_pass(trajectory, config=SimConfig(outer=OuterLoopParams(computed_torque_ff=True)),
                                     seed=[seed, 0])
 
-    history, trial = run_ilc(trajectory, ilc.PaperRule(), iterations, seed)
+    history, trial = run_ilc(trajectory, ilc.PaperRule(), iterations, seed, on_pass=tick)
     sigma = _in_degrees(history.sigma)
     rows = []
     for i, record in enumerate(history):
@@ -98,8 +114,10 @@ def reproduce(seed: int = 0, iterations: int = 5, long_iterations: int = 500) ->
     long_runs = {}
     long_sigma = {}
     long_u_ff = {}
-    for label, (schedule, learner) in long_run_laws().items():
-        h, _ = run_ilc(trajectory, schedule, long_iterations, seed, learner=learner)
+    histories = map_ordered(lambda law: run_ilc(trajectory, law[0], long_iterations, seed, learner=law[1],
+                                                on_pass=tick)[0], list(laws.values()), workers)
+    bar.close()
+    for label, h in zip(laws, histories):
         s = _in_degrees(h.sigma)
         u_max = np.array([float(np.max(np.abs(r.u_ff))) for r in h])
         long_sigma[label], long_u_ff[label] = s, u_max

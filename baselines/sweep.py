@@ -411,12 +411,13 @@ def _domain(spec: dict[str, list[Any]]) -> Any:
     return getattr(tune, kind)(low, high)
 
 
-def _new_tuner(config: SweepConfig, out: Path, trainable: Any, callbacks: Sequence[Any], log: Callable[[str], None]
-               ) -> Any:
+def _new_tuner(config: SweepConfig, out: Path, trainable: Any, callbacks: Sequence[Any], log: Callable[[str], None],
+               show_progress: bool = True) -> Any:
     from ray import tune
 
     base = {"sweep": config.to_dict(), "out": str(out)}
-    run_config = tune.RunConfig(storage_path=str(out), name="tune", callbacks=list(callbacks), verbose=1,
+    run_config = tune.RunConfig(storage_path=str(out), name="tune", callbacks=list(callbacks),
+                                verbose=1 if show_progress else 0,  # Tune's status table is the sweep's progress
                                 failure_config=tune.FailureConfig(max_failures=config.max_failures))
     if config.kind == "matrix":
         best = None
@@ -453,7 +454,8 @@ def _check_resumable(config: SweepConfig, out: Path) -> None:
 
 
 def run_sweep(config: SweepConfig, out: str | os.PathLike, address: str | None = None, resume: bool = False,
-              log: Callable[[str], None] | None = None, callbacks: Sequence[Any] = ()) -> dict[str, Any]:
+              log: Callable[[str], None] | None = None, callbacks: Sequence[Any] = (),
+              show_progress: bool = True) -> dict[str, Any]:
     """Run (or with `resume` continue) a sweep; returns the document also written to `out`.
 
     Without `address` it starts an embedded local Ray (`config.num_cpus` CPUs, default all) unless
@@ -485,7 +487,7 @@ def run_sweep(config: SweepConfig, out: str | os.PathLike, address: str | None =
         else:
             write_json(out / "sweep_config.json", config.to_dict())
             say(f"sweep: {config.kind} {config.name!r} -> {out}")
-            tuner = _new_tuner(config, out, trainable, callbacks, say)
+            tuner = _new_tuner(config, out, trainable, callbacks, say, show_progress)
         grid = tuner.fit()
     finally:
         if started:
