@@ -197,10 +197,13 @@ def make_vec_env(env_id: str, n_envs: int, seed: int, env_kwargs: dict[str, Any]
         venv.action_space.seed(seed)
         return VecMonitor(venv)
 
-    # One thread per worker for BLAS/OpenMP: the envs are the parallelism; idle pool threads that
-    # spin would steal the other core. Spawned workers read these when they start.
-    for variable in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
-        os.environ.setdefault(variable, "1")
+    if vec_env == "subproc" and n_envs > 1:
+        # One thread per worker for BLAS/OpenMP/numba: the envs are the parallelism; idle pool threads
+        # that spin would steal the other core. Spawned workers read these when they start (only
+        # then: this process's numba has read its settings already, and numba refuses a thread
+        # count changed under a running pool at its next compile).
+        for variable in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+            os.environ.setdefault(variable, "1")
     if env_id in odv_env.ENV_IDS:
         env_id = f"odv_env:{env_id}"  # subprocesses import the package (and so register the ids) themselves
     if vec_env == "subproc" and n_envs > 1:
