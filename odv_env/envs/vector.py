@@ -205,11 +205,10 @@ class ZPathVectorEnv(SyncVectorEnv):
 
     # ------------------------------------------------------------------ rows of the shared arrays
 
-    def _allocate(self, periods: int, wheels: int) -> None:
-        """A store of (periods, wheels) per row; the rows in use move over (a longer path came)."""
-        n, like = self.num_envs, self.envs[0]._arrays
-        if like is None:  # pragma: no cover - _adopt calls this after a reset
-            raise RuntimeError("reset a sub-environment first")
+    def _allocate(self, periods: int, wheels: int, like: KernelArrays) -> None:
+        """A store of (periods, wheels) per row, dtypes and state shapes as `like` (a sub-env's
+        arrays); the rows in use move over (a longer path came)."""
+        n = self.num_envs
         shapes = {"ref_pose": (periods, 3), "ref_vel": (periods, 3), "u_ff": (periods, 3), "noise": (periods, 3),
                   "params": like.params.shape, "wheel_pos": (wheels, like.wheel_pos.shape[1]),
                   "body": like.body.shape, "wheel": (wheels, like.wheel.shape[1]), "pi_integral": (3,),
@@ -242,7 +241,8 @@ class ZPathVectorEnv(SyncVectorEnv):
         periods, wheels = env._stepper.n, env._stepper.wheel_pos.shape[0]
         self._k[i], self._n[i], self._nw[i], self._dt[i] = env._k, env._n, wheels, env._dt
         if self._store is None or periods > self._capacity[0] or wheels > self._capacity[1]:
-            self._allocate(max(periods, self._capacity[0]), max(wheels, self._capacity[1]))  # moves row i too
+            self._allocate(max(periods, self._capacity[0]), max(wheels, self._capacity[1]),
+                           env._arrays)  # moves row i too
         else:
             self._move(i)
 
