@@ -261,11 +261,11 @@ def _rule_episodes(name: str, split: str, count: int, ev: Evaluation,
                    best_pair: tuple[float, float] | None) -> list[Episode]:
     """A rule's episodes, exactly as `run_benchmark` plays them."""
     if name == "pi-only":
-        return benchmark.pi_only_episodes(split, count, ev.seed, ev.iterations)
+        return benchmark.pi_only_episodes(split, count, ev.seed, ev.iterations, workers=1)
     if name == "pi-ff":
         return [benchmark.pi_ff_episode(split, index, ev.seed + e, ev.iterations)
                 for e, index in enumerate(scenario_indices(split, count))]
-    return evaluate(make_schedule_tuner(name, best_pair), split, count, ev.seed, ev.iterations)
+    return evaluate(make_schedule_tuner(name, best_pair), split, count, ev.seed, ev.iterations, workers=1)
 
 
 def _live_tuner(model: Any, name: str, env_kwargs: dict[str, Any]) -> Any:
@@ -327,7 +327,7 @@ def _train_cell(cell: dict[str, Any], config: SweepConfig, folder: Path, report:
 
     def evaluate_model(model: Any) -> dict[str, float]:
         tuner = _live_tuner(model, cell["tuner"], env_kwargs)
-        return _metrics(evaluate(tuner, ev.split, ev.episodes, ev.seed, ev.iterations), ev.iterations)
+        return _metrics(evaluate(tuner, ev.split, ev.episodes, ev.seed, ev.iterations, workers=1), ev.iterations)
 
     # A trial that Tune restarts (after an interruption, or on another node after its own was lost)
     # continues from its run's newest readable checkpoint instead of training from scratch; an
@@ -358,7 +358,8 @@ def run_trial(trial_config: dict[str, Any]) -> None:
     if "algo" in cell:
         steps = _train_cell(cell, config, folder, tune.report)["num_timesteps"]
         tuner = PolicyTuner.load(folder, cell["tuner"])
-        episodes = {split: evaluate(tuner, split, count, ev.seed, ev.iterations) for split, count in ev.splits.items()}
+        episodes = {split: evaluate(tuner, split, count, ev.seed, ev.iterations, workers=1)
+                    for split, count in ev.splits.items()}
     else:
         best_pair = tuple(trial_config["best_constant"]) if trial_config.get("best_constant") else None
         episodes = {split: _rule_episodes(cell["tuner"], split, count, ev, best_pair)
