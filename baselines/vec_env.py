@@ -112,20 +112,28 @@ class GymnasiumVecEnv(VecEnv):
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
         return self._pick(self.venv.get_attr(attr_name), indices)
 
+    def _sub_envs(self) -> list[Any]:
+        """The sub-env objects (a SyncVectorEnv's ``envs``, as this project's vector envs have)."""
+        envs = getattr(self.venv.unwrapped, "envs", None)
+        if envs is None:
+            raise NotImplementedError(f"{type(self.venv.unwrapped).__name__} does not expose its sub-envs "
+                                      "(no .envs): set_attr/env_method/env_is_wrapped need them")
+        return envs
+
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        envs = self.venv.unwrapped.envs  # SyncVectorEnv's set_attr sets all; SB3 may name some
+        envs = self._sub_envs()  # SyncVectorEnv's set_attr sets all; SB3 may name some
         for i in self._get_indices(indices):
             setattr(envs[i], attr_name, value)
 
     def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
                    **method_kwargs: Any) -> list[Any]:
-        envs = self.venv.unwrapped.envs
+        envs = self._sub_envs()
         if hasattr(self.venv, "_sync"):  # the per-period env keeps its sub-envs' positions itself
             self.venv._sync()
         return [getattr(envs[i], method_name)(*method_args, **method_kwargs) for i in self._get_indices(indices)]
 
     def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
-        envs = self.venv.unwrapped.envs
+        envs = self._sub_envs()
         out = []
         for i in self._get_indices(indices):
             env, wrapped = envs[i], False

@@ -6,16 +6,17 @@ environment (the exact single-env code, so sub-environment i with seed s + i giv
 seeding, ``render``, ``call``/``get_attr``/``set_attr`` and the vector info convention
 (``_add_info``) inherited; what they replace is *how the N steps run*:
 
-``ODV-ZPathILCVectorEnv`` (``ODV-ZPathILC-v0``)
-    A step is one LSI² update and one 3001-period pass per sub-environment, ~10 ms of work each.
-    The kernel's ``advance`` releases the GIL (``nogil=True``), and so do numpy's and scipy's FFTs
-    and filters, so the N sub-environments' steps (and resets: iteration 0 is a pass too) run on a
-    thread pool of ``num_threads`` workers (default: the cores this process may use).
-    Threads rather than one batched kernel call: the update between passes (filter, DFT features,
-    projection) is a third of a step and runs per sub-environment anyway, and a thread per core
-    overlaps it with the other sub-environments' passes, which a single prange over the passes
-    would serialise behind it. Each thread owns whole sub-environments, so nothing is shared but
-    read-only trajectories and the thread-safe trajectory cache.
+``ZPathILCVectorEnv`` (``ODV-ZPathILC-v0``)
+    A step is one LSI² update and one 3001-period pass per sub-environment, ~6-10 ms of work each.
+    The kernel's ``advance`` releases the GIL (``nogil=True``), so the N sub-environments' steps
+    (and resets: iteration 0 is a pass too) run on a thread pool of ``num_threads`` workers
+    (default: the cores this process may use). Threads rather than one batched kernel call: the
+    update between passes (filter, DFT features, projection; about half a step, measured) runs
+    per sub-environment anyway, and with a thread per core one sub-environment's update overlaps
+    another's pass, which a single prange over the passes would serialise behind all the updates.
+    The update holds the GIL for most of its small numpy operations, so it is what caps the gain
+    (the README's Speed section). Each thread owns whole sub-environments, so nothing is shared
+    but read-only trajectories and the thread-safe trajectory cache.
 
 ``ZPathVectorEnv`` (``ODV-ZPath-v0``)
     A step is one 0.01 s control period, ~1 us of kernel work: stepping sub-environments one by
@@ -25,9 +26,10 @@ seeding, ``render``, ``call``/``get_attr``/``set_attr`` and the vector info conv
     (``_period`` of ``odv_env.envs.zpath``, i.e. ``kernel.advance`` and ``_observe``, on each row's
     views) and gathers the step's info. The call is serial over the rows: a period is a couple of
     microseconds, and a numba prange (or a second Python thread) per step measured slower, many
-    times so on a loaded machine, where waking the second thread waits for the scheduler. Autoreset resets the finished sub-environment (the single
-    env's ``reset``: scenario, noise seed, stepper) and moves its new arrays into its row, growing
-    the padding when a longer path comes. Lost passes end as in the single env (``info["reason"]``,
+    times so on a loaded machine, where waking the second thread waits for the scheduler.
+    Autoreset resets the finished sub-environment (the single env's ``reset``: scenario, noise
+    seed, stepper) and moves its new arrays into its row, growing the padding when a longer path
+    comes. Lost passes end as in the single env (``info["reason"]``,
     the bound's cost for every period left).
 """
 
