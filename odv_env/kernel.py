@@ -239,6 +239,19 @@ def motor_limits(stall: float, slope: float, speed: float) -> tuple[float, float
 
 
 @njit(**_JIT)
+def _turn(cross, dot):
+    """atan2(cross, dot) for dot >= 0 (a turn within +-90 degrees): for a small turn, |tan| < 0.1
+    (most periods: the set-point moves by well under 6 degrees), the odd series of atan to t^15,
+    exact to rounding and several times cheaper than atan2."""
+    if abs(cross) < 0.1 * dot:
+        t = cross / dot
+        t2 = t * t
+        return t * (1.0 - t2 * (1.0 / 3.0 - t2 * (1.0 / 5.0 - t2 * (1.0 / 7.0 - t2 * (
+            1.0 / 9.0 - t2 * (1.0 / 11.0 - t2 * (1.0 / 13.0 - t2 / 15.0)))))))
+    return math.atan2(cross, dot)
+
+
+@njit(**_JIT)
 def wheel_movement(vbx, vby, omega, wheel_pos, speed_max, zero_speed, angle_ref, speed_ref, cos_ref, sin_ref):
     """Body twist -> each wheel's steering angle and rim speed set-point (in place).
 
@@ -274,7 +287,7 @@ def wheel_movement(vbx, vby, omega, wheel_pos, speed_max, zero_speed, angle_ref,
         direction = 1.0 if cos_ref[i] * wx + sin_ref[i] * wy >= 0.0 else -1.0
         ux = direction * wx / speed  # where the (possibly flipped) wheel points
         uy = direction * wy / speed
-        angle_ref[i] += math.atan2(cos_ref[i] * uy - sin_ref[i] * ux, cos_ref[i] * ux + sin_ref[i] * uy)
+        angle_ref[i] += _turn(cos_ref[i] * uy - sin_ref[i] * ux, cos_ref[i] * ux + sin_ref[i] * uy)
         speed_ref[i] = direction * speed
         cos_ref[i] = ux
         sin_ref[i] = uy
