@@ -76,8 +76,10 @@ def test_a_wheel_keeps_its_angle_at_zero_speed():
 @given(st.tuples(st.floats(-6.0, 6.0), st.floats(-6.0, 6.0), st.floats(-4.0, 4.0)).filter(
     lambda t: math.hypot(t[0], t[1]) + abs(t[2]) * 0.85 > 2.5))
 def test_desaturation_keeps_the_direction_of_motion(twist):
+    # with a 1 mm/s zero-speed band: a wheel near the instantaneous centre of rotation that falls in
+    # the default 5 cm/s band realises only its command's component along its angle (tested above)
     vehicle = VehicleParams()
-    angles, speeds, scale = wheel_setpoints(twist, vehicle=vehicle)
+    angles, speeds, scale = wheel_setpoints(twist, vehicle=vehicle, wheels=WheelControlParams(zero_speed_m_s=1e-3))
     assert scale < 1.0
     assert np.max(np.abs(speeds)) == pytest.approx(vehicle.wheel_speed_max_m_s)
     np.testing.assert_allclose(body_twist_from_wheels(angles, speeds), scale * np.asarray(twist), atol=1e-9)
