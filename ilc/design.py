@@ -156,11 +156,12 @@ def dominant_frequency(
     else:
         rows = scipy.signal.detrend(rows, axis=1, type=detrend)
     nfft = _smooth_length(pad_factor * n)
-    mag = np.abs(scipy.fft.rfft(rows, n=nfft, axis=1))
-    mag[:, 0] = 0.0  # DC is zero after detrending up to rounding; never let it win
-    omega = 2.0 * np.pi * np.fft.rfftfreq(nfft, dt)
-    peak = omega[np.argmax(mag, axis=1)]
-    flat = mag.max(axis=1) <= 1e-12 * (1.0 + np.abs(rows).max(axis=1)) * n
+    spectrum = scipy.fft.rfft(rows, n=nfft, axis=1)
+    power = spectrum.real**2 + spectrum.imag**2  # |X|²: the same arg-max as |X|, without the square roots
+    power[:, 0] = 0.0  # DC is zero after detrending up to rounding; never let it win
+    best = np.argmax(power, axis=1)
+    peak = 2.0 * np.pi * (best * (1.0 / (nfft * dt)))  # the bins' frequencies as np.fft.rfftfreq gives them, rad/s
+    flat = np.sqrt(power[np.arange(power.shape[0]), best]) <= 1e-12 * (1.0 + np.abs(rows).max(axis=1)) * n
     peak = np.where(flat, np.nan, peak)
     return peak.reshape(shape[1:]) if len(shape) > 1 else peak.reshape(())
 

@@ -94,6 +94,9 @@ class _AdvancedUpdate:
         learned = np.empty_like(fb)
         for axes in groups.values():
             learned[:, axes] = self._learn(fb[:, axes], axes[0], n_axes, dt)
+        if type(self)._post is _AdvancedUpdate._post and np.all(steps == steps[0]):
+            # the common case in one go (the same arithmetic per element as the loop below)
+            return (ff + gamma * advance(learned, int(steps[0]))).reshape(shape)
         out = np.empty_like(ff)
         for j in range(n_axes):
             out[:, j] = self._post(ff[:, j] + gamma[j] * advance(learned[:, j], int(steps[j])), j, n_axes, dt)
