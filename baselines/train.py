@@ -116,7 +116,8 @@ class TrainConfig:
     eval_freq: int = 2000
     n_eval_episodes: int = 10
     checkpoint_freq: int = 2000
-    vec_env: str = "batched"
+    vec_env: str | None = None
+    """None: the fastest for `env_id` (`DEFAULT_VEC_ENV`)."""
     hyperparams: dict[str, Any] = field(default_factory=dict)
 
     def resolve(self) -> "TrainConfig":
@@ -131,13 +132,19 @@ class TrainConfig:
             self.n_envs = int(self.hyperparams.get("n_envs", 1))
         if self.total_timesteps < 1 or self.n_envs < 1:
             raise ValueError(f"total_timesteps and n_envs must be >= 1, got {self.total_timesteps}, {self.n_envs}")
+        if self.vec_env is None:
+            self.vec_env = DEFAULT_VEC_ENV.get(self.env_id, "dummy")
         if self.vec_env not in VEC_ENVS:
             raise ValueError(f"vec_env must be one of {VEC_ENVS}, got {self.vec_env!r}")
         return self
 
 
 VEC_ENVS = ("batched", "subproc", "dummy")
-"""``--vec-env`` choices; the first is the default: the fastest (the README's Speed section)."""
+"""``--vec-env`` choices."""
+DEFAULT_VEC_ENV = {"ODV-ZPath-v0": "batched", "ODV-ZPathILC-v0": "dummy"}
+"""The fastest ``--vec-env`` per id, measured on a quiet 2-core machine (README, Speed): the per-period
+env gains 3.4x from one jitted call for all sub-envs; the trial env's update holds the GIL, so its
+threads gain nothing there and in-process sequential stepping (no thread or process hand-offs) wins."""
 
 
 def _algo_kwargs(hyperparams: dict[str, Any]) -> tuple[str, dict[str, Any], dict[str, Any] | None]:

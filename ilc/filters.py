@@ -141,23 +141,24 @@ def _end_pivots(x: np.ndarray, edge: str, support: int) -> tuple[np.ndarray, np.
     if edge == "odd":
         return x[:, :1], x[:, -1:]
     w = min(support, x.shape[1])
-    t, weights = _line_fit(w)
+    t, slope_weights = _line_fit(w)
     ends = []
     for seg, t_end in ((x[:, :w], t[0]), (x[:, -w:], t[-1])):
-        fit = seg @ weights  # (k, 2): mean and slope of the centred line
-        ends.append((fit[:, 0] + fit[:, 1] * t_end)[:, None])
+        # reductions along the rows, not matrix products: no BLAS threads woken on the hot path
+        mean, slope = seg.mean(axis=1), (seg * slope_weights).sum(axis=1)
+        ends.append((mean + slope * t_end)[:, None])
     return ends[0], ends[1]
 
 
 @functools.lru_cache(maxsize=64)
 def _line_fit(w: int) -> tuple[np.ndarray, np.ndarray]:
-    """Centred sample times t (w,) and the (w, 2) weights whose products give a line's mean and slope."""
+    """Centred sample times t (w,) and t / Σt² (w,): a row's slope is its sum weighted by the latter."""
     t = np.arange(w) - (w - 1) / 2.0
     tt = float(t @ t)
-    weights = np.stack([np.full(w, 1.0 / w), t / tt if tt > 0 else np.zeros(w)], axis=1)
+    slope_weights = t / tt if tt > 0 else np.zeros(w)
     t.setflags(write=False)
-    weights.setflags(write=False)
-    return t, weights
+    slope_weights.setflags(write=False)
+    return t, slope_weights
 
 
 def _reflect(x: np.ndarray, half: int, pivots: tuple[np.ndarray, np.ndarray]) -> np.ndarray:

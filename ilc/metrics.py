@@ -34,9 +34,12 @@ __all__ = [
 
 
 def _mean(e: np.ndarray) -> np.ndarray:
-    """Mean over axis 0 as a matrix product: same value to rounding, several times cheaper than
-    numpy's strided reduction on an (n, 3) pass (the metrics run after every trial)."""
-    return (np.ones(e.shape[0]) @ e) / e.shape[0]
+    """Mean over axis 0, reduced along contiguous rows of the transpose: several times cheaper than
+    numpy's strided reduction of an (n, 3) pass (the metrics run after every trial), and no BLAS
+    call (a matrix product would wake BLAS's threads, which then fight any caller's threads)."""
+    if e.ndim == 1:
+        return e.mean()
+    return np.ascontiguousarray(e.T).mean(axis=1)
 
 
 def sigma(error: ArrayLike) -> np.ndarray:
