@@ -32,7 +32,7 @@ from odv_env.envs.zpath_ilc import UPDATES
 
 from .io import read_json, write_json
 from .parallel import map_ordered
-from .tuners import Tuner, make_schedule_tuner
+from .tuners import ScheduleTuner, Tuner, make_schedule_tuner
 
 ENV_ID = "ODV-ZPathILC-v0"
 ITERATIONS = 10
@@ -150,10 +150,14 @@ def evaluate(tuner: Tuner, split: str, episodes: int, seed: int = 0, iterations:
     fresh noise), noise from reset(seed=seed + e). With `factory`, episode e is that environment's
     reset(seed=seed + e) (`split` is then only a label).
 
-    The episodes run on `workers` threads (None: every core; `baselines.parallel`): each has its own
-    environment and seed, and the tuners keep no state between calls (a rule reads the env's
-    history, a policy is a frozen network), so the episodes are those of a sequential run.
+    The episodes of a rule run on `workers` threads (None: every core; `baselines.parallel`): each
+    has its own environment and seed, and a rule keeps no state (it reads the env's history), so
+    they are those of a sequential run. A learned tuner's run one after another: a policy called
+    from several threads at once gave actions that differed in the last float32 digit from run to
+    run (torch's kernels), which the closed loop amplifies to the third digit of the table.
     `on_episode` is called as each one finishes (a progress bar)."""
+    if not isinstance(tuner, ScheduleTuner):
+        workers = 1
     jobs = list(enumerate(scenario_indices(split, episodes)))
     return map_ordered(lambda job: run_episode(tuner, split, job[1], seed + job[0], iterations, factory=factory),
                        jobs, workers, on_episode)

@@ -97,8 +97,14 @@ class PolicyTuner:
         """Load a policy folder (policy.json, policy.pt, vecnormalize.json: a run folder, its best/ or
         one of its checkpoints) without running any code from it. A stable-baselines3 run (model.zip,
         vecnormalize.pkl) or .zip loads only with `trust_pickle` (pickle runs whatever is in it)."""
+        import torch
+
         from . import policy_io
 
+        # One intra-op thread: these tiny networks gain nothing from more, and with more, policies run
+        # from several evaluation threads at once reduce in a thread-dependent order (results then
+        # differ from run to run in the last digits, which a closed loop amplifies).
+        torch.set_num_threads(1)
         path = Path(path)
         if path.is_file() and path.name == policy_io.POLICY_JSON:
             path = path.parent
