@@ -11,7 +11,7 @@ import math
 import gymnasium as gym
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, example, given, settings
+from hypothesis import HealthCheck, assume, example, given, reject, settings
 from hypothesis import strategies as st
 
 import odv_env
@@ -39,7 +39,10 @@ def configs(draw) -> SimConfig:
 
     def scaled(params, names):
         chosen = draw(st.lists(st.sampled_from(names), max_size=4, unique=True))
-        return params.replace(**{n: getattr(params, n) * draw(factor) for n in chosen}) if chosen else params
+        try:
+            return params.replace(**{n: getattr(params, n) * draw(factor) for n in chosen}) if chosen else params
+        except ValueError:  # a combination the parameters refuse (e.g. steering assemblies heavier than the chassis)
+            reject()
 
     vehicle = scaled(VehicleParams(), _VEHICLE)
     wheels = WheelControlParams(**{n: getattr(WheelControlParams(), n) * draw(factor)
