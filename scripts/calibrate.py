@@ -49,16 +49,7 @@ import odv_env
 from odv_env import SimConfig
 from odv_env.params import get_value, with_value
 
-TABLE_1 = np.array([
-    [0.1852, 0.1057, 0.1436],
-    [0.1086, 0.0573, 0.0810],
-    [0.0878, 0.0508, 0.0629],
-    [0.0768, 0.0378, 0.0535],
-    [0.0679, 0.0323, 0.0471],
-    [0.0596, 0.0314, 0.0438],
-])
-"""Chen & Moore, Table 1: 1σ of e_x [m], e_y [m], e_θ [read as degrees], iterations 0-5."""
-AXES = ("x", "y", "theta_deg")
+from baselines.reproduce import AXIS_KEYS as AXES, TABLE_1  # noqa: E402  (Table 1 has one home)
 ITERATION_0_WEIGHT = 5 ** 0.5
 """Weight of iteration 0's three residuals: the feedback-only pass weighs as much as the five
 learning iterations together (15 residuals), so that neither the calibration of the loop nor the
