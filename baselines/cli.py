@@ -109,6 +109,15 @@ def cmd_train(args: argparse.Namespace) -> int:
     from .train import TrainConfig, read_run_config, resume_config, train
 
     given = {field: getattr(args, option) for option, field in TRAIN_SETTINGS.items()}
+    if args.variant is not None:  # protocol v2: the track env, its training variant, validation selection
+        from odv_env.tracks import TRACK_ENV_ID
+
+        from .selection import variant_env_kwargs
+
+        if given["env_id"] not in (None, TRACK_ENV_ID):
+            raise ValueError(f"--variant trains on {TRACK_ENV_ID}; it takes no other --env")
+        given.update(env_id=TRACK_ENV_ID, env_kwargs=variant_env_kwargs(args.variant),
+                     eval_env_kwargs=variant_env_kwargs(args.variant, "validation"))
     if args.resume and read_run_config(args.out) is not None:
         config = resume_config(args.out, **given)  # the run's own algo and hyperparameters
     else:
@@ -290,8 +299,13 @@ def build_parser() -> argparse.ArgumentParser:
                       help="continue the run in --out from its newest checkpoint, with its config.json's algo and "
                            "hyperparameters (an empty or missing --out starts afresh)")
     mode.add_argument("--overwrite", action="store_true", help="replace the run in --out")
+    p.add_argument("--variant", default=None, choices=("shared", "per-axis"),
+                   help="benchmark v2: train on ODV-ZPathILCTrack-v0 (random K, shift events, reward = the final-σ "
+                        "score) with this action variant; the checkpoint is chosen on `validation` "
+                        "(baselines.selection)")
     p.add_argument("--hyperparams", default=None, help="zoo-format YAML (default baselines/hyperparams/<algo>.yml)")
-    p.add_argument("--eval-freq", type=_count, default=None, help="evaluate on `test` every N steps (default 2000)")
+    p.add_argument("--eval-freq", type=_count, default=None,
+                   help="evaluate on `validation` every N steps (default 2000)")
     p.add_argument("--eval-episodes", type=_count, default=None, help="episodes per evaluation (default 10)")
     p.add_argument("--checkpoint-freq", type=_count, default=None, help="checkpoint every N steps (default 2000)")
     p.add_argument("--vec-env", choices=("batched", "subproc", "dummy"), default=None,

@@ -8,8 +8,9 @@ A run folder holds (every model file in the safe format of `baselines.policy_io`
   config.json          the full configuration (seeds, hyperparameters, versions), written first
   checkpoints/<steps>/ a complete training state every `checkpoint_freq` steps (policy, optimiser
                        state, VecNormalize statistics, SAC's replay buffer); the two newest are kept
-  best/                the policy with the best mean evaluation reward on the `test` split
-                       (monitoring only)
+  best/                the policy with the best evaluation on `validation` (the checkpoint chosen
+                       on validation, `baselines.selection`; never on `test`, which is sealed for
+                       the whole run: `odv_env.splits.sealed`)
   policy.json, policy.pt, vecnormalize.json   the final policy
   eval.json            evaluation history; summary.json: steps, wall time, steps per second
   tb/                  TensorBoard logs
@@ -112,7 +113,7 @@ class TrainConfig:
     out: str = "runs/ppo"
     hyperparams_file: str | None = None
     env_kwargs: dict[str, Any] = field(default_factory=lambda: {"split": "train", **LEARNED_ACTION_RANGES})
-    eval_env_kwargs: dict[str, Any] = field(default_factory=lambda: {"split": "test", **LEARNED_ACTION_RANGES})
+    eval_env_kwargs: dict[str, Any] = field(default_factory=lambda: {"split": "validation", **LEARNED_ACTION_RANGES})
     eval_freq: int = 2000
     n_eval_episodes: int = 10
     checkpoint_freq: int = 2000
@@ -211,8 +212,12 @@ def make_vec_env(env_id: str, n_envs: int, seed: int, env_kwargs: dict[str, Any]
         # count changed under a running pool at its next compile).
         for variable in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
             os.environ.setdefault(variable, "1")
+    from odv_env.tracks import TRACK_ENV_ID
+
     if env_id in odv_env.ENV_IDS:
         env_id = f"odv_env:{env_id}"  # subprocesses import the package (and so register the ids) themselves
+    elif env_id == TRACK_ENV_ID:
+        env_id = f"odv_env.tracks:{env_id}"
     if vec_env == "subproc" and n_envs > 1:
         return sb3_make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs, vec_env_cls=SubprocVecEnv,
                                 vec_env_kwargs={"start_method": "spawn"}, wrapper_class=_leave_interrupts_to_the_parent)
@@ -463,6 +468,11 @@ def _callbacks(config: TrainConfig, out: Path, eval_env: Any, start_steps: int) 
             write_json(out / "eval.json", self.history)
             return True
 
+    from .selection import uses_validation, validation_callback
+
+    if uses_validation(config.env_id):  # protocol v2: the checkpoint is chosen on fixed validation episodes
+        return [Checkpoint(), validation_callback(out, config.env_id, config.eval_env_kwargs, config.eval_freq,
+                                                  config.n_eval_episodes, start_steps)]
     evaluation = EvalCallback(eval_env, callback_on_new_best=SaveBest(), callback_after_eval=EvalLog(),
                               n_eval_episodes=config.n_eval_episodes,
                               eval_freq=max(config.eval_freq // config.n_envs, 1), deterministic=True,
@@ -514,7 +524,20 @@ def train(config: TrainConfig, resume: bool = False, progress_bar: bool = True, 
 
     import torch
 
+    from odv_env.splits import sealed
+
     config.resolve()
+    with sealed("test"):  # no code path of a training run may read the test split
+        return _train(config, resume, progress_bar, callbacks, overwrite)
+
+
+def _train(config: TrainConfig, resume: bool, progress_bar: bool, callbacks: Sequence[Any], overwrite: bool
+           ) -> dict[str, Any]:
+    from stable_baselines3.common.utils import set_random_seed
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    import torch
+
     torch.set_num_threads(1)  # tiny networks: more threads only contend with the simulator's
     out = Path(config.out)
     stored = prepare_run_folder(out, resume=resume, overwrite=overwrite)

@@ -14,50 +14,32 @@ Splits
     One scenario (index 0).
 ``train``
     An unbounded family: index 0, 1, 2, ... (a ``Generator`` picks an index in [0, 2**31)).
+``validation``
+    A fixed list of ``VALIDATION_SIZE`` scenarios from train's ranges with their own entropy: every
+    choice (training length, hyperparameters, action ranges, checkpoint, rule constants) is made on
+    ``train`` and ``validation`` only.
 ``test``
-    A fixed list of :data:`TEST_SIZE` scenarios (indices 0 .. TEST_SIZE-1), held out from ``train``:
-    every quantity below is drawn from a sub-range disjoint from train's, so no test scenario can
-    be drawn in training.
+    A fixed list of :data:`TEST_SIZE` scenarios drawn with fresh entropy, held out from ``train`` on
+    every axis with a buffer gap; even indices are the ``interp`` group (every axis between train's
+    bands), odd ones the ``extrap`` group (script length, vehicle and noise factors beyond
+    train's). Sealed (``odv_env.splits.seal``) in training and selection.
+``stress``
+    A fixed list of ``STRESS_SIZE`` scenarios beyond every training range at once.
 
-==============================  =================================  ===============================
-quantity                        train (union of bands)             test
-==============================  =================================  ===============================
-commands per script             5 or 6                             7 or 8
-script duration (drawn)         15 -- 29 s                         31 -- 45 s
-translation speed               0.5 -- 0.95 or 1.4 -- 1.6 m/s      1.0 -- 1.35 m/s
-corner (change of travel dir.)  0 -- 85 or 155 -- 180 deg          90 -- 150 deg
-arc radius                      0.9 -- 1.1 or 2.0 -- 4.0 m         1.2 -- 1.9 m
-spin rate while travelling      0 -- 12 or 25 -- 30 deg/s          13 -- 24 deg/s
-spin-in-place rate              15 -- 29 or 46 -- 60 deg/s         30 -- 45 deg/s
-vehicle factors (below)         x [1/1.2, 1.2], or 1.45 -- 1.6     x [1/1.4, 1/1.2) or (1.2, 1.4]
-                                either way
-sensor-noise factor             x [0.5, 1.5] or [2.05, 2.5]        x (1.5, 2.0]
-sensor-noise model              white or Gauss-Markov (1/2 each)   white or Gauss-Markov (1/2 each)
-Gauss-Markov correlation time   0.2 -- 0.8 or 6 -- 10 s            1 -- 5 s
-Gauss-Markov / white std ratio  0.5 -- 1.0 or 2.0 -- 2.5           1.1 -- 1.9
-==============================  =================================  ===============================
-
-Train brackets test on both sides wherever a quantity allows it, so a tuner trained on it meets
-sharp corners, fast legs, noisy sensors and far-off vehicles (the phenomena of the test split and
-of the paper's 135-degree Z-path corners), yet never a value that test can draw: the held-out
-values lie between train's bands (an earlier version with train entirely below test taught PPO
-settings that diverged at the first sharp corner it met). A value is drawn uniformly over the
-union of its bands. The gaps between the train and test bands keep them apart after the
-script's rounding.
-Every script uses all five Z-commands (translate, translatewithspin, curvewithspin,
-curvewithfixedorientation, spininplace) in a random order, plus one to three more drawn from the
-four moving ones; each command lasts at least 2 s. The vehicle factors multiply these defaults,
-each drawn log-uniformly (test: a random side, then log-uniformly on it), independently:
+The ranges are the table of :mod:`odv_env.splits` (benchmark protocol v2). A value is drawn
+uniformly over the union of its bands. Every script uses all five Z-commands (translate,
+translatewithspin, curvewithspin, curvewithfixedorientation, spininplace) in a random order, plus
+more drawn from the four moving ones; each command lasts at least 2 s (stress: 1.2 s). The
+vehicle factors multiply these defaults, each drawn log-uniformly on a random side, independently:
 ``VehicleParams.mass_kg``, ``yaw_inertia_kg_m2``, ``friction_coefficient``, the tyre stiffness
 (``tyre_stiffness``: one factor on both ``longitudinal_stiffness_n`` and
-``cornering_stiffness_n_per_rad``, a stiffer or softer tyre), ``drive_mass_kg`` (drive-motor lag),
-``steer_inertia_kg_m2`` (steering-motor lag), and ``WheelControlParams.drive_kp_n_per_m_s``,
-``steer_kp_n_m_per_rad`` (wheel-loop gains). The noise factor multiplies both white
-``SensorParams`` standard deviations. The noise model (``odv_env.sensors``) is drawn in both
-splits: white, or white plus a Gauss-Markov error whose standard deviations are the ratio above
-times the white ones and whose correlation time is drawn as above (the scenario's ``factors``
-then record ``markov_time_constant_s`` and ``markov_ratio``); the paper split keeps the default
-white noise. The outer PI loop is the operator's and stays at its default.
+``cornering_stiffness_n_per_rad``), ``drive_mass_kg`` (drive-motor lag), ``steer_inertia_kg_m2``
+(steering-motor lag), and ``WheelControlParams.drive_kp_n_per_m_s``, ``steer_kp_n_m_per_rad``
+(wheel-loop gains). The noise factor multiplies both white ``SensorParams`` standard deviations.
+The noise model (``odv_env.sensors``) is drawn in every generated split: white, or white plus a
+Gauss-Markov error whose standard deviations are the ratio times the white ones (the scenario's
+``factors`` then record ``markov_time_constant_s`` and ``markov_ratio``); the paper split keeps
+the default white noise. The outer PI loop is the operator's and stays at its default.
 
 Every generated script is valid (``trajectory()`` accepts it; tests check it over many indices)
 and the vehicle stays finite on it (the test split is checked in full). Script numbers are rounded
@@ -93,61 +75,15 @@ from .zcommands import (
     trajectory,
 )
 
-__all__ = ["DT", "OPTION_KEYS", "SPLITS", "SPLIT_RANGES", "TEST_SIZE", "TRAIN_SIZE", "Scenario", "episode_scenario",
-           "make_scenario", "select_scenario", "test_scenarios"]
+from .splits import (SIZES, SPLIT_RANGES, SPLITS, STRESS_SIZE, TEST_SIZE, TRAIN_SIZE, VALIDATION_SIZE, Bands,
+                     Ranges, ShiftEvent, check_not_sealed, ranges_for, test_group)
+from .splits import ENTROPY as _ENTROPY
+
+__all__ = ["DT", "OPTION_KEYS", "SPLITS", "SPLIT_RANGES", "STRESS_SIZE", "TEST_SIZE", "TRAIN_SIZE", "VALIDATION_SIZE",
+           "Scenario", "apply_shift", "episode_scenario", "make_scenario", "select_scenario", "test_scenarios"]
 
 DT = 0.01
 """Control period of every scenario's trajectory [s] (the paper's step)."""
-
-SPLITS = ("paper", "train", "test")
-TEST_SIZE = 100
-"""Number of scenarios in the fixed ``test`` list."""
-TRAIN_SIZE = 2**31
-"""``train`` indices a Generator picks from (any int >= 0 is a valid train index)."""
-
-_ENTROPY = {"train": 0x7A1_0D5, "test": 0x7E5_70D5}  # fixed: changing them changes every scenario
-
-
-Bands = tuple[tuple[float, float], ...]
-"""A range made of disjoint bands (lo, hi); a value is drawn uniformly over their union."""
-
-
-@dataclass(frozen=True)
-class _Ranges:
-    """The sub-ranges of one split (see the table in the module docstring)."""
-
-    n_commands: tuple[int, int]  # inclusive
-    duration_s: Bands
-    speed_m_s: Bands
-    corner_deg: Bands
-    radius_m: Bands
-    travel_spin_deg_s: Bands
-    spin_in_place_deg_s: Bands
-    factor_log: Bands  # |log factor| range; factor = exp(+-u)
-    noise_factor: Bands
-    markov_share: float  # probability of the Gauss-Markov noise model (else white)
-    markov_time_constant_s: Bands
-    markov_ratio: Bands  # correlated over white standard deviation
-
-
-SPLIT_RANGES: dict[str, _Ranges] = {
-    # Train brackets test on both sides where a quantity has two (corners, speeds, noise, vehicle
-    # factors, radii, spin rates): a tuner trained on it meets sharp corners and noisy, far-off
-    # vehicles, yet never a value that test can draw.
-    "train": _Ranges(n_commands=(5, 6), duration_s=((15.0, 29.0),), speed_m_s=((0.5, 0.95), (1.4, 1.6)),
-                     corner_deg=((0.0, 85.0), (155.0, 180.0)), radius_m=((0.9, 1.1), (2.0, 4.0)),
-                     travel_spin_deg_s=((0.0, 12.0), (25.0, 30.0)), spin_in_place_deg_s=((15.0, 29.0), (46.0, 60.0)),
-                     factor_log=((0.0, math.log(1.2)), (math.log(1.45), math.log(1.6))),
-                     noise_factor=((0.5, 1.5), (2.05, 2.5)), markov_share=0.5,
-                     markov_time_constant_s=((0.2, 0.8), (6.0, 10.0)), markov_ratio=((0.5, 1.0), (2.0, 2.5))),
-    "test": _Ranges(n_commands=(7, 8), duration_s=((31.0, 45.0),), speed_m_s=((1.0, 1.35),),
-                    corner_deg=((90.0, 150.0),), radius_m=((1.2, 1.9),), travel_spin_deg_s=((13.0, 24.0),),
-                    spin_in_place_deg_s=((30.0, 45.0),), factor_log=((math.log(1.2), math.log(1.4)),),
-                    noise_factor=((1.5, 2.0),), markov_share=0.5, markov_time_constant_s=((1.0, 5.0),),
-                    markov_ratio=((1.1, 1.9),)),
-}
-"""Per-split ranges of the generator (the module docstring's table)."""
-
 
 def _draw(rng: np.random.Generator, bands: Bands) -> float:
     """Uniform over the union of the bands, with one draw (for one band: exactly rng.uniform(lo, hi))."""
@@ -159,7 +95,6 @@ def _draw(rng: np.random.Generator, bands: Bands) -> float:
     return bands[-1][1]
 
 
-_MIN_COMMAND_S = 2.0
 _VEHICLE_FACTORS = ("mass_kg", "yaw_inertia_kg_m2", "friction_coefficient", "tyre_stiffness",
                     "drive_mass_kg", "steer_inertia_kg_m2")
 _TYRE_STIFFNESSES = ("longitudinal_stiffness_n", "cornering_stiffness_n_per_rad")  # "tyre_stiffness" scales both
@@ -181,6 +116,8 @@ class Scenario:
     script: str
     config: SimConfig
     factors: tuple[tuple[str, float], ...] = ()
+    group: str = ""
+    """The test group (``"interp"`` or ``"extrap"``); empty for the other splits."""
 
     def trajectory(self, dt: float = DT) -> Trajectory:
         """The sampled reference (cached: scenarios are replayed many times)."""
@@ -269,7 +206,7 @@ def _trajectory(script: str, dt: float) -> Trajectory:
 
 
 def make_scenario(split: str, which: int | np.random.Generator | None = None) -> Scenario:
-    """Scenario ``which`` of ``split`` (``"paper"``, ``"train"``, ``"test"``).
+    """Scenario ``which`` of ``split`` (``"paper"``, ``"train"``, ``"validation"``, ``"test"``, ``"stress"``).
 
     ``which`` is an index (train: any int >= 0; test: 0 .. TEST_SIZE-1; paper: 0 or None) or a
     ``numpy.random.Generator`` that draws the index (one ``integers`` call), so that a scenario drawn
@@ -281,13 +218,15 @@ def make_scenario(split: str, which: int | np.random.Generator | None = None) ->
         if which is not None and not isinstance(which, np.random.Generator) and which != 0:
             raise ValueError(f"the paper split has one scenario (index 0), got {which!r}")
         return _paper()
+    check_not_sealed(split)
+    size = SIZES[split]
     if isinstance(which, np.random.Generator):
-        which = int(which.integers(TEST_SIZE if split == "test" else TRAIN_SIZE))
+        which = int(which.integers(size))
     if which is None or isinstance(which, bool) or not isinstance(which, (int, np.integer)):
         raise ValueError(f"a {split} scenario needs an index (int) or a numpy Generator, got {which!r}")
     which = int(which)
-    if which < 0 or (split == "test" and which >= TEST_SIZE):
-        high = f"{TEST_SIZE - 1}" if split == "test" else "inf"
+    if which < 0 or which >= size:
+        high = "inf" if split == "train" else f"{size - 1}"
         raise ValueError(f"{split} scenario index must be in [0, {high}], got {which}")
     return _generated(split, which)
 
@@ -347,23 +286,24 @@ def _paper() -> Scenario:
 @functools.lru_cache(maxsize=4 * TEST_SIZE)
 def _generated(split: str, index: int) -> Scenario:
     rng = np.random.default_rng([_ENTROPY[split], index])
-    ranges = SPLIT_RANGES[split]
+    ranges = ranges_for(split, index)
     script = _script(rng, ranges)
     config, factors = _vehicle(rng, ranges)
-    return Scenario(f"{split}-{index}", split, index, script, config, factors)
+    return Scenario(f"{split}-{index}", split, index, script, config, factors,
+                    test_group(index) if split == "test" else "")
 
 
 # --------------------------------------------------------------------------- scripts
 
 
-def _script(rng: np.random.Generator, r: _Ranges) -> str:
+def _script(rng: np.random.Generator, r: Ranges) -> str:
     """A random script: all five commands in random order plus extra moving ones, timed to the split."""
     moving = ("translate", "translatewithspin", "curvewithspin", "curvewithfixedorientation")
-    n = int(rng.integers(r.n_commands[0], r.n_commands[1] + 1))
+    n = int(r.n_commands[int(rng.integers(len(r.n_commands)))]) if len(r.n_commands) > 1 else int(r.n_commands[0])
     kinds = list(moving) + ["spininplace"] + list(rng.choice(moving, size=n - 5))
     kinds = [kinds[i] for i in rng.permutation(n)]
     total = _draw(rng, r.duration_s)
-    durations = _MIN_COMMAND_S + (total - _MIN_COMMAND_S * n) * rng.dirichlet(np.full(n, 2.0))
+    durations = r.min_command_s + (total - r.min_command_s * n) * rng.dirichlet(np.full(n, 2.0))
 
     x = y = 0.0
     heading = 0.0  # direction of travel [rad]
@@ -423,11 +363,11 @@ def _deg(value: float) -> float:
 # --------------------------------------------------------------------------- vehicles
 
 
-def _factor(rng: np.random.Generator, r: _Ranges) -> float:
+def _factor(rng: np.random.Generator, r: Ranges) -> float:
     return float(math.exp(_sign(rng) * _draw(rng, r.factor_log)))
 
 
-def _vehicle(rng: np.random.Generator, r: _Ranges) -> tuple[SimConfig, tuple[tuple[str, float], ...]]:
+def _vehicle(rng: np.random.Generator, r: Ranges) -> tuple[SimConfig, tuple[tuple[str, float], ...]]:
     base = SimConfig()
     factors: list[tuple[str, float]] = []
     vehicle_changes = {}
@@ -449,7 +389,7 @@ def _vehicle(rng: np.random.Generator, r: _Ranges) -> tuple[SimConfig, tuple[tup
     return config, tuple(factors)
 
 
-def _sensor(rng: np.random.Generator, r: _Ranges, base: SensorParams, noise: float,
+def _sensor(rng: np.random.Generator, r: Ranges, base: SensorParams, noise: float,
             factors: list[tuple[str, float]]) -> SensorParams:
     """The scenario's noise model: white, or white plus Gauss-Markov (drawn after everything else, so
     adding the model kept every earlier draw of a scenario)."""
@@ -462,3 +402,26 @@ def _sensor(rng: np.random.Generator, r: _Ranges, base: SensorParams, noise: flo
     factors += [("markov_time_constant_s", tau), ("markov_ratio", ratio)]
     return SensorParams(**white, model="gauss-markov", markov_position_m=white["position_noise_m"] * ratio,
                         markov_orientation_rad=white["orientation_noise_rad"] * ratio, markov_time_constant_s=tau)
+
+
+def apply_shift(config: SimConfig, event: ShiftEvent) -> SimConfig:
+    """The vehicle and sensor after a shift event (``odv_env.splits.ShiftEvent``)."""
+    v, f = config.vehicle, event.factor
+    if event.kind == "payload":
+        return config.replace(vehicle=v.replace(mass_kg=v.mass_kg * f, yaw_inertia_kg_m2=v.yaw_inertia_kg_m2 * f))
+    if event.kind == "friction":
+        return config.replace(vehicle=v.replace(friction_coefficient=v.friction_coefficient * f))
+    s = config.sensor
+    if event.kind == "noise":
+        return config.replace(sensor=dataclasses.replace(
+            s, position_noise_m=s.position_noise_m * f, orientation_noise_rad=s.orientation_noise_rad * f,
+            markov_position_m=s.markov_position_m * f, markov_orientation_rad=s.markov_orientation_rad * f))
+    if event.kind == "noise-model":
+        if s.model == "gauss-markov":
+            return config.replace(sensor=SensorParams(position_noise_m=s.position_noise_m,
+                                                      orientation_noise_rad=s.orientation_noise_rad))
+        return config.replace(sensor=SensorParams(
+            position_noise_m=s.position_noise_m, orientation_noise_rad=s.orientation_noise_rad, model="gauss-markov",
+            markov_position_m=s.position_noise_m * f, markov_orientation_rad=s.orientation_noise_rad * f,
+            markov_time_constant_s=3.0))
+    raise ValueError(f"unknown shift kind {event.kind!r}")

@@ -1,20 +1,34 @@
 #!/usr/bin/env bash
-# Train the shipped learned tuners: PPO and SAC, training seeds 0..4, with the hyperparameters of
-# baselines/hyperparams/<algo>.yml, into baselines/policies/<algo>/seed<k>/. Only the final policy
-# (policy.json, policy.pt: weights only), its VecNormalize statistics (vecnormalize.json), the
-# config and the summaries are kept (checkpoints and TensorBoard logs are dropped to keep the
-# repository small). Usage: bash scripts/train_policies.sh [algo ...]
+# Train the shipped learned tuners of benchmark protocol v2 (docs/benchmark/protocol.md): PPO on
+# ODV-ZPathILCTrack-v0, variants `shared` and `per-axis`, training seeds 0..4, with the
+# hyperparameters of baselines/hyperparams/ppo.yml (ODV-ZPathILCTrack-v0 entry). The two variants
+# train side by side (one process each; `nice`). Each run keeps the checkpoint chosen on
+# `validation` (best/); that policy, its statistics, config, summary and eval.json go to
+# baselines/policies/ppo-<variant>/seed<k>/ (checkpoints and TensorBoard logs stay in runs/).
+# Usage: bash scripts/train_policies.sh [variant ...]    (default: shared per-axis)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-algos=("$@")
-[ ${#algos[@]} -gt 0 ] || algos=(ppo sac)
-for algo in "${algos[@]}"; do
+variants=("$@")
+[ ${#variants[@]} -gt 0 ] || variants=(shared per-axis)
+STEPS="${STEPS:-30000}"
+lane() {
+  local variant="$1"
   for seed in 0 1 2 3 4; do
-    out="runs/shipped/$algo/seed$seed"
-    odv-ilc train --algo "$algo" --seed "$seed" --out "$out" --no-progress --resume
-    dest="baselines/policies/$algo/seed$seed"
-    mkdir -p "$dest"
-    cp "$out/policy.json" "$out/policy.pt" "$out/vecnormalize.json" "$out/config.json" "$out/summary.json" \
-      "$out/eval.json" "$dest/"
+    out="runs/v2/ppo-$variant/seed$seed"
+    nice -n 5 odv-ilc train --algo ppo --variant "$variant" --seed "$seed" --total-timesteps "$STEPS" \
+      --eval-freq 2500 --eval-episodes 9 --checkpoint-freq 5000 --out "$out" --no-progress --resume
+    dest="baselines/policies/ppo-$variant/seed$seed"
+    rm -rf "$dest.tmp" && mkdir -p "$dest.tmp"
+    cp "$out/best/policy.json" "$out/best/policy.pt" "$out/best/vecnormalize.json" "$dest.tmp/"
+    cp "$out/config.json" "$out/summary.json" "$out/eval.json" "$dest.tmp/"
+    rm -rf "$dest" && mv "$dest.tmp" "$dest"
   done
+}
+pids=()
+for variant in "${variants[@]}"; do
+  lane "$variant" > "runs/v2-train-$variant.log" 2>&1 &
+  pids+=($!)
 done
+status=0
+for pid in "${pids[@]}"; do wait "$pid" || status=1; done
+exit $status
