@@ -163,7 +163,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def cmd_benchmark(args: argparse.Namespace) -> int:
-    from . import benchmark
+    if args.env is None and not args.rules_only:
+        return _benchmark_tracks(args)
+    from . import benchmark  # the single-split benchmark (v1): another plant (--env) or the rules alone
 
     _warn_trust(args)
     if args.rules_only and (args.policies is not None or args.max_seeds is not None):
@@ -179,6 +181,42 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
                                                                show_progress=_show_progress(args)), out)
     _log(f"benchmark: wrote {args.out}/benchmark.json, .md, .csv and {len(document['figures'])} figures")
     _emit(args, document, benchmark.markdown(document))
+    return 0
+
+
+def _benchmark_tracks(args: argparse.Namespace) -> int:
+    """Benchmark v2 (docs/benchmark/protocol.md): every track, tuned rules, learned tuners, rliable statistics."""
+    from . import benchmark_report, benchmark_tracks
+
+    if args.paper_episodes is not None or args.trust_pickle:
+        raise ValueError("--paper-episodes and --trust-pickle belong to the single-split benchmark (--env or "
+                         "--rules-only); the track benchmark reads safe policy folders only")
+    make = benchmark_tracks.TrackBenchmarkConfig.quick if args.quick else benchmark_tracks.TrackBenchmarkConfig
+    overrides = {k: v for k, v in {"scenarios": args.scenarios, "seed": args.seed,
+                                   "policies": args.policies and Path(args.policies), "max_seeds": args.max_seeds,
+                                   "workers": args.workers,
+                                   "tracks": args.tracks and tuple(args.tracks.split(","))}.items() if v is not None}
+    if args.no_oracle:
+        overrides["oracle"] = False
+    config = make(**overrides)
+    out = _prepare_out(args.out)
+    raw = benchmark_tracks.run_benchmark(config, log=_log, show_progress=_show_progress(args))
+    document = benchmark_report.write_outputs(benchmark_report.analyse(raw), out)
+    _log(f"benchmark: wrote {args.out}/benchmark.json, .md, .csv, episodes.csv and {len(document['figures'])} figures")
+    _emit(args, document, benchmark_report.markdown(document))
+    return 0
+
+
+def cmd_tune_rules(args: argparse.Namespace) -> int:
+    from . import tuning
+
+    out = Path(args.out)
+    if args.overwrite and out.exists():
+        out.unlink()
+    tracks = tuple(args.tracks.split(",")) if args.tracks else tuning.TUNED_TRACKS
+    families = tuple(args.families.split(",")) if args.families else None
+    document = tuning.tune_rules(tracks, families, out=out, log=_log)
+    _emit(args, document, f"tuned {len(document['results'])} rule(s) -> {out}")
     return 0
 
 
@@ -330,15 +368,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr (--json implies it)")
     p.set_defaults(handler=cmd_evaluate)
 
-    p = add("benchmark", help="rule-based against learned tuning, with 95 %% intervals")
-    p.add_argument("--quick", action="store_true", help="5 test scenarios, 2 paper episodes, 2 seeds per algo")
-    p.add_argument("--env", default=None, help=ENV_HELP + "; its one split, custom, has --scenarios episodes")
-    p.add_argument("--scenarios", type=_count, default=None, help="test scenarios (default 20)")
+    p = add("tune-rules", help="benchmark v2: tune every rule family per track (train search, validation pick)")
+    p.add_argument("--out", default=str(Path(__file__).parent / "policies" / "tuned_rules.json"))
+    p.add_argument("--tracks", default=None, help="comma-separated (default short,long,shift)")
+    p.add_argument("--families", default=None, help="comma-separated (default all)")
+    p.add_argument("--overwrite", action="store_true", help="re-tune everything (otherwise resume the cache)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(handler=cmd_tune_rules)
+
+    p = add("benchmark", help="benchmark v2: every track, tuned rules against learned tuners (rliable statistics)")
+    p.add_argument("--quick", action="store_true",
+                   help="every track small: 4 scenarios, 2 seeds per variant, no oracle or norm-optimal (v1 with "
+                        "--env/--rules-only: 5 test scenarios, 2 paper episodes)")
+    p.add_argument("--env", default=None, help=ENV_HELP + "; runs the single-split benchmark (v1): its one split, "
+                                                          "custom, has --scenarios episodes")
+    p.add_argument("--scenarios", type=_count, default=None, help="scenarios per track (default 24; v1: 20)")
+    p.add_argument("--tracks", default=None, help="comma-separated tracks (default short,long,shift,stress)")
+    p.add_argument("--workers", type=_count, default=None, help="worker processes (default: every core)")
+    p.add_argument("--no-oracle", action="store_true", help="leave out the hindsight oracle constant")
     p.add_argument("--paper-episodes", type=_count, default=None, help="paper-split episodes (default 5)")
     p.add_argument("--max-seeds", type=_model_count, default=None, help="models per algo (default all)")
     p.add_argument("--seed", type=_seed, default=None, help="noise seed base (default 1000)")
-    p.add_argument("--policies", default=None, help="folder of <algo>/seed<k>/ runs (default: the shipped ones)")
-    p.add_argument("--rules-only", action="store_true", help="the rule-based tuners alone, no learned ones")
+    p.add_argument("--policies", default=None, help="folder of <variant>/seed<k>/ runs (default: the shipped ones)")
+    p.add_argument("--rules-only", action="store_true",
+                   help="the single-split benchmark (v1) of the rule-based tuners alone")
     p.add_argument("--trust-pickle", action="store_true", help=TRUST_PICKLE_HELP)
     p.add_argument("--out", default="results/benchmark")
     p.add_argument("--json", action="store_true")

@@ -17,8 +17,8 @@ commands, faster spins, heavier or lighter by more, noisier): its own generator,
 ==========================  ============================  ================  ==================  ==================
 quantity                    train / validation            test interp       test extrap         stress
 ==========================  ============================  ================  ==================  ==================
-commands per script         5, 6 or 9                     7                 11 or 12            10 -- 12
-script duration (drawn)     15 -- 22 or 33 -- 38 s        25 -- 30 s        42 -- 48 s          22 -- 28 s
+commands per script         5, 6 or 9                     7                 11 or 12            7 or 8
+script duration (drawn)     15 -- 22 or 33 -- 38 s        25 -- 30 s        42 -- 48 s          11.5 -- 14 s
 shortest command            2 s                           2 s               2 s                 1.2 s
 translation speed           0.5 -- 0.88 or 1.47 -- 1.6    1.0 -- 1.35       1.0 -- 1.35         1.66 -- 1.75 m/s
 corner                      0 -- 80 or 160 -- 180 deg     95 -- 145         95 -- 145           160 -- 180 deg
@@ -109,7 +109,7 @@ _EXTRAP = Ranges(n_commands=(11, 12), duration_s=((42.0, 48.0),), speed_m_s=_INT
                  spin_in_place_deg_s=_INTERP.spin_in_place_deg_s, factor_log=((_L(1.7), _L(1.85)),),
                  noise_factor=((2.7, 3.0),), markov_share=0.5, markov_time_constant_s=_INTERP.markov_time_constant_s,
                  markov_ratio=_INTERP.markov_ratio)
-_STRESS = Ranges(n_commands=(10, 11, 12), duration_s=((22.0, 28.0),), speed_m_s=((1.66, 1.75),),
+_STRESS = Ranges(n_commands=(7, 8), duration_s=((11.5, 14.0),), speed_m_s=((1.66, 1.75),),
                  corner_deg=((160.0, 180.0),), radius_m=((0.7, 0.82),), travel_spin_deg_s=((35.0, 40.0),),
                  spin_in_place_deg_s=((65.0, 72.0),), factor_log=((_L(1.95), _L(2.1)),), noise_factor=((3.3, 3.8),),
                  markov_share=0.5, markov_time_constant_s=((12.0, 15.0),), markov_ratio=((2.8, 3.2),),

@@ -1,4 +1,5 @@
-"""Scenarios: the paper split, the generated train and test splits, determinism, validity, held-out ranges."""
+"""Scenarios: the paper split, the generated splits, determinism, validity, held-out ranges (the
+protocol's gaps and the sealing are in tests/baselines/test_protocol.py)."""
 
 from __future__ import annotations
 
@@ -57,8 +58,8 @@ def test_the_test_list_is_fixed_and_indexable():
     assert digest[:16] == PINNED_TEST_DIGEST
 
 
-PINNED_TEST_DIGEST = "9d53432140af4deb"  # sha256 of the first five test scenarios (scripts unchanged since
-# e4c48b6bb6918f30; the vehicle model v2 renamed the tyre factor and added the noise model's draws)
+PINNED_TEST_DIGEST = "f7293895bcebdb28"  # sha256 of the first five test scenarios (benchmark protocol v2: fresh entropy,
+# two groups)
 
 
 @pytest.mark.parametrize("split,which", [("nope", 0), ("test", sc.TEST_SIZE), ("test", -1), ("train", -3),
@@ -68,17 +69,17 @@ def test_bad_splits_and_indices_get_clear_errors(split, which):
         sc.make_scenario(split, which)
 
 
-@pytest.mark.parametrize("split,indices", [("train", TRAIN_SAMPLE), ("test", range(sc.TEST_SIZE))])
+@pytest.mark.parametrize("split,indices", [("train", TRAIN_SAMPLE), ("validation", range(40)),
+                                           ("test", range(sc.TEST_SIZE)), ("stress", range(40))])
 def test_every_script_is_valid_uses_all_five_commands_and_keeps_to_its_split(split, indices):
-    r = sc.SPLIT_RANGES[split]
     for i in indices:
+        r = sc.ranges_for(split, i)
         s = sc.make_scenario(split, i)
         commands = zc.parse(s.script)
         assert {c.name for c in commands} == FIVE
-        assert r.n_commands[0] <= len(commands) <= r.n_commands[1]
+        assert len(commands) in r.n_commands
         traj = s.trajectory()  # raises if invalid
         assert _within(traj.duration, r.duration_s, 0.1)
-        assert 15.0 - 0.1 <= traj.duration <= 45.0 + 0.1
         assert all(_within(v, r.speed_m_s, 1e-3) for v in _speeds(commands))
         for name, factor in s.factors:
             if name == "sensor_noise":
@@ -97,15 +98,15 @@ def _within(value, bands, tol=0.0):
     return any(lo - tol <= value <= hi + tol for lo, hi in bands)
 
 
-def test_train_and_test_ranges_are_disjoint():
-    train, test = sc.SPLIT_RANGES["train"], sc.SPLIT_RANGES["test"]
-    a, b = train.n_commands, test.n_commands
-    assert a[1] < b[0] or b[1] < a[0]
+@pytest.mark.parametrize("group", ["test-interp", "test-extrap"])
+def test_train_and_test_ranges_are_disjoint(group):
+    train, test = sc.SPLIT_RANGES["train"], sc.SPLIT_RANGES[group]
+    assert not set(train.n_commands) & set(test.n_commands)
     for field in ("duration_s", "speed_m_s", "corner_deg", "radius_m", "travel_spin_deg_s",
                   "spin_in_place_deg_s", "factor_log", "noise_factor", "markov_time_constant_s", "markov_ratio"):
         for lo_a, hi_a in getattr(train, field):
             for lo_b, hi_b in getattr(test, field):
-                assert hi_a <= lo_b or hi_b <= lo_a, field  # touching ends have measure zero
+                assert hi_a < lo_b or hi_b < lo_a, field
     # and so are the drawn scenarios: no train speed falls in a test band, none of test's in train's
     test_bands = test.speed_m_s
     for i in TRAIN_SAMPLE:
@@ -133,14 +134,15 @@ def test_the_perturbations_reach_the_vehicle():
     assert s.config.outer == base.outer  # the operator's loop is not part of the scenario
 
 
-@pytest.mark.parametrize("split", ["train", "test"])
+@pytest.mark.parametrize("split", ["train", "validation", "test", "stress"])
 def test_both_noise_models_are_drawn_in_the_generated_splits(split):
     models = [sc.make_scenario(split, i).config.sensor.model for i in range(40)]
     assert 10 <= models.count("gauss-markov") <= 30 and set(models) == {"white", "gauss-markov"}
     assert sc.make_scenario("paper").config.sensor.model == "white"
 
 
-@pytest.mark.parametrize("split,indices", [("train", range(40)), ("test", range(sc.TEST_SIZE))])
+@pytest.mark.parametrize("split,indices", [("train", range(40)), ("validation", range(20)),
+                                           ("test", range(sc.TEST_SIZE))])
 def test_the_vehicle_stays_finite_and_on_track_on_every_scenario(split, indices):
     for i in indices:
         s = sc.make_scenario(split, i)
@@ -154,7 +156,7 @@ def test_the_vehicle_stays_finite_and_on_track_on_every_scenario(split, indices)
 def test_any_train_index_gives_a_valid_script(index):
     s = sc.make_scenario("train", index)
     assert {c.name for c in zc.parse(s.script)} == FIVE
-    assert 15.0 - 0.1 <= s.trajectory().duration <= 29.0 + 0.1
+    assert _within(s.trajectory().duration, sc.SPLIT_RANGES["train"].duration_s, 0.1)
 
 
 def test_custom_scenarios_and_episode_options():
@@ -175,3 +177,5 @@ def test_custom_scenarios_and_episode_options():
         sc.episode_scenario("paper", None, None, None, {"vehicle": 1}, rng)
     with pytest.raises(ValueError, match="split"):
         sc.episode_scenario("paper", None, None, None, {"split": "val"}, rng)
+    assert sc.episode_scenario("paper", None, None, None, {"split": "validation", "scenario": 2}, rng).name == \
+        "validation-2"

@@ -1,0 +1,249 @@
+"""Benchmark v2: every tuner on every track, on fresh test scenarios (``docs/benchmark/protocol.md``).
+
+``run_benchmark(config)`` plays, per track (``odv_env.tracks.TRACKS``), test scenarios 0..N-1
+(stress: stress scenarios) with reset seed ``seed + scenario`` for: the untuned rules (pi-only,
+paper), the rule families tuned per track (``baselines.tuning``'s cache), norm-optimal ILC, the
+hindsight oracle constant (tuned on each test scenario itself) and the learned tuners (one policy
+per variant and training seed, ``<policies>/ppo-<variant>/seed<k>/``). Jobs (a tuner on a track)
+run in worker processes on every core, each deterministic in its inputs, so the numbers do not
+depend on the number of workers. ``baselines.benchmark_report`` turns the episodes into the
+statistics, tables, figures and episodes.csv.
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from odv_env.tracks import TRACKS
+
+from . import tuning
+from .episodes import TrackEpisode, run_track, run_track_episode
+from .io import read_json
+from .parallel import cores, progress
+from .rules import FAMILIES, untuned
+
+POLICIES_DIR = Path(__file__).parent / "policies"
+VARIANTS = ("ppo-shared", "ppo-per-axis")
+UNTUNED = ("pi-only", "paper")
+TUNED = tuple(f for f in FAMILIES if f != "norm-optimal")
+"""The families tuned at an equal budget: the candidates for "strongest rule"."""
+
+
+@dataclass
+class TrackBenchmarkConfig:
+    """What the benchmark runs (defaults: the frozen protocol)."""
+
+    scenarios: int = 24
+    """Test (stress) scenarios per track: 0..N-1 (test: even interp, odd extrap)."""
+    seed: int = 1000
+    tracks: tuple[str, ...] = tuple(TRACKS)
+    policies: Path = POLICIES_DIR
+    variants: tuple[str, ...] = VARIANTS
+    max_seeds: int | None = None
+    oracle: bool = True
+    oracle_evaluations: int = 16
+    norm_optimal: bool = True
+    tuned_rules: Path = tuning.CACHE
+    reps: int = 2000
+    """Bootstrap replications."""
+    workers: int | None = None
+    """Worker processes (None: every core)."""
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for name in ("scenarios", "seed", "oracle_evaluations", "reps"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < (0 if name == "seed" else 1):
+                raise ValueError(f"TrackBenchmarkConfig.{name} must be an int >= 1, got {value!r}")
+        unknown = set(self.tracks) - set(TRACKS)
+        if unknown:
+            raise ValueError(f"unknown track(s) {sorted(unknown)}; the tracks are {list(TRACKS)}")
+        self.policies = Path(self.policies)
+
+    @classmethod
+    def quick(cls, **overrides: Any) -> "TrackBenchmarkConfig":
+        """Every track small: 4 scenarios, 2 seeds per variant, no oracle, no norm-optimal, 300 reps."""
+        return cls(**{"scenarios": 4, "max_seeds": 2, "oracle": False, "norm_optimal": False, "reps": 300,
+                      **overrides})
+
+
+def policy_runs(config: TrackBenchmarkConfig) -> dict[str, list[Path]]:
+    """Run folders per learned variant (``<policies>/<variant>/seed<k>/policy.json``); an error when
+    there is none."""
+    found = {}
+    for variant in config.variants:
+        runs = sorted((p for p in (config.policies / variant).glob("seed*") if (p / "policy.json").is_file()),
+                      key=lambda p: int(p.name[4:]) if p.name[4:].isdigit() else 0)
+        if config.max_seeds is not None:
+            runs = runs[:config.max_seeds]
+        if runs:
+            found[variant] = runs
+    if not found:
+        raise FileNotFoundError(2, f"no learned tuners in {config.policies} (expected <variant>/seed<k>/policy.json "
+                                   f"for {', '.join(config.variants)}; `bash scripts/train_policies.sh` trains them)",
+                                str(config.policies))
+    return found
+
+
+def default_variant(runs: dict[str, list[Path]]) -> dict[str, Any]:
+    """The shipped default: the variant whose chosen checkpoints have the lower mean validation score."""
+    scores = {}
+    for variant, folders in runs.items():
+        best = []
+        for folder in folders:
+            history = read_json(folder / "eval.json", "evaluation history") if (folder / "eval.json").exists() else []
+            values = [h["validation_score"] for h in history if isinstance(h, dict) and "validation_score" in h]
+            if values:
+                best.append(min(values))
+        scores[variant] = float(np.mean(best)) if best else float("inf")
+    return {"variant": min(scores, key=scores.get), "validation_scores": scores}
+
+
+# ------------------------------------------------------------------------------------------- jobs
+
+
+def _init_worker() -> None:
+    for variable in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[variable] = "1"
+
+
+def make_job_tuner(spec: tuple) -> tuple[Any, int | None]:
+    """(tuner, training seed) from a picklable spec."""
+    kind = spec[0]
+    if kind == "untuned":
+        return untuned(spec[1]), None
+    if kind == "family":
+        return FAMILIES[spec[1]].make(spec[2], spec[1]), None
+    if kind == "policy":
+        from .tuners import PolicyTuner
+
+        return PolicyTuner.load(spec[1], spec[2]), int(spec[3])
+    raise ValueError(f"unknown job kind {kind!r}")
+
+
+def run_job(job: dict[str, Any]) -> list[TrackEpisode]:
+    """One tuner on one track (or the oracle on one scenario): its episodes."""
+    if job["spec"][0] == "oracle":
+        return [oracle_episode(job["track"], job["split"], job["scenarios"][0], job["seed"], job["spec"][1],
+                               job["spec"][2])]
+    tuner, training_seed = make_job_tuner(job["spec"])
+    return run_track(tuner, job["track"], job["split"], job["scenarios"], job["seed"], training_seed, workers=1)
+
+
+def oracle_episode(track: str, split: str, scenario: int, seed: int, x0: Sequence[float], evaluations: int
+                   ) -> TrackEpisode:
+    """The hindsight oracle: a constant (γ, T_L) tuned on this test scenario itself (Nelder-Mead from
+    the track's tuned constant, at most ``evaluations`` episodes, the start included)."""
+    from scipy.optimize import minimize
+
+    family = FAMILIES["constant"]
+    best: list[Any] = [None]
+
+    def score(x: np.ndarray) -> float:
+        x = np.clip(x, [b[0] for b in family.bounds], [b[1] for b in family.bounds])
+        e = run_track_episode(family.make(x, "oracle"), track, split, scenario, seed + scenario)
+        e.settings = [{**s, "oracle_x": [float(v) for v in x]} for s in e.settings]
+        if best[0] is None or e.final < best[0].final:
+            best[0] = e
+        return e.final
+
+    minimize(score, np.asarray(x0, dtype=float), method="Nelder-Mead", bounds=family.bounds,
+             options={"maxfev": max(evaluations, 1), "xatol": 1e-3, "fatol": 1e-5})
+    return best[0]
+
+
+def jobs_for(config: TrackBenchmarkConfig, tuned: dict[str, Any], runs: dict[str, list[Path]]) -> list[dict]:
+    jobs = []
+    for track_name in config.tracks:
+        track = TRACKS[track_name]
+        split, scenarios = track.test_split, list(range(config.scenarios))
+        common = {"track": track_name, "split": split, "scenarios": scenarios, "seed": config.seed}
+        for name in UNTUNED:
+            jobs.append({**common, "name": name, "kind": "rule", "spec": ("untuned", name)})
+        for family in TUNED:
+            jobs.append({**common, "name": family, "kind": "rule",
+                         "spec": ("family", family, tuning.tuned_for(tuned, track_name, family)["x"])})
+        if config.norm_optimal:
+            jobs.append({**common, "name": "norm-optimal", "kind": "reference",
+                         "spec": ("family", "norm-optimal", tuning.tuned_for(tuned, "short", "norm-optimal")["x"])})
+        if config.oracle:
+            x0 = tuning.tuned_for(tuned, track_name, "constant")["x"]
+            jobs += [{**common, "scenarios": [s], "name": "oracle", "kind": "oracle",
+                      "spec": ("oracle", x0, config.oracle_evaluations)} for s in scenarios]
+        for variant, folders in runs.items():
+            for folder in folders:
+                seed = int(folder.name[4:]) if folder.name[4:].isdigit() else 0
+                jobs.append({**common, "name": variant, "kind": "learned",
+                             "spec": ("policy", str(folder), variant, seed)})
+    return jobs
+
+
+def _cost(job: dict[str, Any]) -> float:
+    """Rough relative cost, to start the dearest jobs first."""
+    k = TRACKS[job["track"]].iterations
+    weight = {"reference": 30.0, "oracle": 16.0}.get(job["kind"], 1.0)
+    return k * len(job["scenarios"]) * weight
+
+
+def run_jobs(jobs: list[dict[str, Any]], workers: int | None, show_progress: bool) -> list[list[TrackEpisode]]:
+    """Every job's episodes, in job order, on ``workers`` processes (spawned)."""
+    import multiprocessing
+
+    workers = cores() if workers is None else workers
+    order = sorted(range(len(jobs)), key=lambda j: -_cost(jobs[j]))
+    results: list[Any] = [None] * len(jobs)
+    with progress(len(jobs), "benchmark: jobs (tuner x track)", show_progress) as bar:
+        if workers <= 1:
+            for j in order:
+                results[j] = run_job(jobs[j])
+                bar.update(1)
+            return results
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker) as pool:
+            futures = {pool.submit(run_job, jobs[j]): j for j in order}
+            from concurrent.futures import as_completed
+
+            for future in as_completed(futures):
+                results[futures[future]] = future.result()
+                bar.update(1)
+    return results
+
+
+def run_benchmark(config: TrackBenchmarkConfig, log: Callable[[str], Any] | None = None,
+                  show_progress: bool = False) -> dict[str, Any]:
+    """Run every job; returns the raw document (episodes per row and the selection metadata) that
+    ``baselines.benchmark_report.analyse`` turns into the results."""
+    say = log or (lambda message: None)
+    runs = policy_runs(config)
+    tuned, stale = tuning.load_tuned(config.tuned_rules, say)
+    default = default_variant(runs)
+    say(f"benchmark: learned default {default['variant']} (validation {default['validation_scores']}); "
+        f"{sum(len(v) for v in runs.values())} policies, {len(config.tracks)} tracks x {config.scenarios} scenarios")
+    jobs = jobs_for(config, tuned, runs)
+    results = run_jobs(jobs, config.workers, show_progress)
+    rows: dict[tuple[str, str], dict[str, Any]] = {}
+    for job, episodes in zip(jobs, results):
+        key = (job["track"], job["name"])
+        row = rows.setdefault(key, {"track": job["track"], "tuner": job["name"], "kind": job["kind"],
+                                    "split": job["split"], "episodes": []})
+        row["episodes"] += episodes
+        if job["kind"] in ("rule", "reference") and job["spec"][0] == "family":
+            entry = tuning.tuned_for(tuned, job["track"], job["spec"][1])
+            row.update(params=entry["params"], validation_score=entry["validation_score"],
+                       on_bound=entry.get("on_bound", []), tuned_on=entry["track"])
+    strongest = {}
+    for track in config.tracks:
+        candidates = {f: tuning.tuned_for(tuned, track, f)["validation_score"] for f in TUNED}
+        strongest[track] = min(candidates, key=candidates.get)
+    return {"rows": list(rows.values()), "default_variant": default, "strongest_rule": strongest,
+            "rules_stale": stale, "config": {"scenarios": config.scenarios, "seed": config.seed,
+                                             "tracks": list(config.tracks), "max_seeds": config.max_seeds,
+                                             "oracle": config.oracle, "oracle_evaluations": config.oracle_evaluations,
+                                             "norm_optimal": config.norm_optimal, "reps": config.reps,
+                                             "policies": {v: [str(p) for p in r] for v, r in runs.items()}}}

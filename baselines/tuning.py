@@ -1,0 +1,172 @@
+"""Tuning the rule families per track (protocol v2): differential evolution on `train`, the pick on `validation`.
+
+For each track and family (``baselines.rules.FAMILIES``): ``scipy.optimize.differential_evolution``
+minimises the mean final-σ score over ``TRAIN_SCENARIOS`` fixed `train` episodes (common random
+numbers: every candidate meets the same scenarios and noise) with a fixed evaluation budget
+(``BUDGET_EPISODES`` train episodes per family and track, about the learned tuner's training episodes
+divided over the tuned tracks); the ``FINALISTS`` best distinct candidates are then scored on
+``VALIDATION_SCENARIOS`` `validation` episodes and the best there is the family's tuned rule.
+`stress` has no training scenarios of its own (it lies beyond every training range by design), so
+its rules are short's (same K). ``norm-optimal`` is ~30x dearer per episode: a 1-D search of
+``NORM_OPTIMAL_BUDGET`` episodes on short, its weight used on every track (a reference, not a
+contender at an equal budget).
+
+The result is cached in ``baselines/policies/tuned_rules.json``, keyed by
+``baselines.evaluate.code_fingerprint()`` (the simulator's and the ILC's sources) and the search
+settings. A stale cache is not silently re-tuned by the benchmark (that takes tens of minutes): the
+benchmark warns, uses the cached constants and marks its rows ``rules_stale``;
+``odv-ilc tune-rules`` regenerates it. The search runs with `test` sealed.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from odv_env.splits import sealed
+from odv_env.tracks import TRACKS
+
+from .episodes import run_track
+from .io import read_json, write_json
+from .rules import FAMILIES
+
+CACHE = Path(__file__).parent / "policies" / "tuned_rules.json"
+TUNED_TRACKS = ("short", "long", "shift")
+TRAIN_SCENARIOS = 6
+TRAIN_SEED = 20_000
+BUDGET_EPISODES = 360
+VALIDATION_SCENARIOS = 12
+VALIDATION_SEED = 60_000
+FINALISTS = 3
+NORM_OPTIMAL_BUDGET = 24
+DE_SEED = 12
+
+
+def search_key() -> dict[str, Any]:
+    from .evaluate import code_fingerprint
+
+    return {"code": code_fingerprint(), "budget": BUDGET_EPISODES, "train_scenarios": TRAIN_SCENARIOS,
+            "validation_scenarios": VALIDATION_SCENARIOS, "finalists": FINALISTS, "tracks": list(TUNED_TRACKS),
+            "families": {name: [list(b) for b in f.bounds] for name, f in FAMILIES.items()}}
+
+
+def _score(family: str, x: np.ndarray, track: str, split: str, n: int, seed: int) -> float:
+    tuner = FAMILIES[family].make(x)
+    episodes = run_track(tuner, track, split, range(n), seed)
+    return float(np.mean([e.final for e in episodes]))
+
+
+def tune_family(family: str, track: str, budget: int = BUDGET_EPISODES, train_scenarios: int = TRAIN_SCENARIOS,
+                validation_scenarios: int = VALIDATION_SCENARIOS, log: Callable[[str], Any] | None = None
+                ) -> dict[str, Any]:
+    """Differential evolution of one family on one track (train), the pick on validation."""
+    from scipy.optimize import differential_evolution
+
+    f = FAMILIES[family]
+    dim = len(f.bounds)
+    evaluations = max(budget // train_scenarios, 2 * dim + 2)
+    popsize = max(2, math.ceil(10 / dim))  # population = popsize * dim
+    maxiter = max(evaluations // (popsize * dim) - 1, 1)
+    seen: list[tuple[float, tuple[float, ...]]] = []
+
+    def objective(x: np.ndarray) -> float:
+        value = _score(family, x, track, "train", train_scenarios, TRAIN_SEED)
+        seen.append((value, tuple(float(v) for v in x)))
+        return value
+
+    start = time.perf_counter()
+    integrality = list(f.integer) if f.integer else None
+    differential_evolution(objective, f.bounds, maxiter=maxiter, popsize=popsize, seed=DE_SEED, polish=False,
+                           init="sobol" if (popsize * dim) & (popsize * dim - 1) == 0 else "latinhypercube",
+                           tol=0.0, integrality=integrality, updating="immediate")
+    finalists = []
+    for value, x in sorted(seen):
+        if all(np.linalg.norm(np.subtract(x, y)) > 1e-6 for _, y in finalists):
+            finalists.append((value, x))
+        if len(finalists) == FINALISTS:
+            break
+    picked = []
+    for train_value, x in finalists:
+        valid = _score(family, np.array(x), track, "validation", validation_scenarios, VALIDATION_SEED)
+        picked.append({"x": list(x), "train_score": train_value, "validation_score": valid})
+    best = min(picked, key=lambda p: p["validation_score"])
+    edges = [f.names[j] for j, (lo, hi) in enumerate(f.bounds)
+             if abs(best["x"][j] - lo) < 0.02 * (hi - lo) or abs(best["x"][j] - hi) < 0.02 * (hi - lo)]
+    result = {"family": family, "track": track, "params": f.params(best["x"]), "x": best["x"],
+              "train_score": best["train_score"], "validation_score": best["validation_score"],
+              "finalists": picked, "train_episodes": len(seen) * train_scenarios,
+              "validation_episodes": len(picked) * validation_scenarios, "on_bound": edges,
+              "wall_time_s": time.perf_counter() - start}
+    if log:
+        log(f"tune-rules: {track}/{family}: {result['params']} validation {best['validation_score']:.4f} "
+            f"({result['train_episodes']} train episodes, {result['wall_time_s']:.0f} s)"
+            + (f"; on the search bound: {edges}" if edges else ""))
+    return result
+
+
+def tune_norm_optimal(log: Callable[[str], Any] | None = None) -> dict[str, Any]:
+    """log10 weight on a 1-D grid over ``NORM_OPTIMAL_BUDGET`` train episodes of short, pick on validation."""
+    start = time.perf_counter()
+    lo, hi = FAMILIES["norm-optimal"].bounds[0]
+    grid = np.linspace(lo, hi, 6)
+    n = max(NORM_OPTIMAL_BUDGET // len(grid), 1)
+    scores = [(_score("norm-optimal", np.array([g]), "short", "train", n, TRAIN_SEED), float(g)) for g in grid]
+    finalists = sorted(scores)[:2]
+    picked = [{"x": [g], "train_score": v,
+               "validation_score": _score("norm-optimal", np.array([g]), "short", "validation", 4, VALIDATION_SEED)}
+              for v, g in finalists]
+    best = min(picked, key=lambda p: p["validation_score"])
+    result = {"family": "norm-optimal", "track": "short", "params": FAMILIES["norm-optimal"].params(best["x"]),
+              "x": best["x"], "train_score": best["train_score"], "validation_score": best["validation_score"],
+              "finalists": picked, "train_episodes": len(grid) * n, "validation_episodes": 8,
+              "on_bound": [], "grid": [{"x": [g], "train_score": v} for v, g in scores],
+              "wall_time_s": time.perf_counter() - start}
+    if log:
+        log(f"tune-rules: norm-optimal: {result['params']} validation {best['validation_score']:.4f}")
+    return result
+
+
+def tune_rules(tracks: tuple[str, ...] = TUNED_TRACKS, families: tuple[str, ...] | None = None,
+               out: Path | None = CACHE, log: Callable[[str], Any] | None = None) -> dict[str, Any]:
+    """Tune every family on every track (test sealed throughout); write the cache."""
+    families = tuple(FAMILIES) if families is None else families
+    previous = read_json(out, "tuned rules") if out is not None and Path(out).exists() else {}
+    results = dict(previous.get("results", {})) if previous.get("key") == search_key() else {}
+    with sealed("test"):
+        for track in tracks:
+            for family in families:
+                key = f"{track}/{family}"
+                if key in results or (family == "norm-optimal" and track != "short"):
+                    continue
+                results[key] = (tune_norm_optimal(log) if family == "norm-optimal"
+                                else tune_family(family, track, log=log))
+                document = {"key": search_key(), "results": results}
+                if out is not None:
+                    write_json(out, document)  # after each family: an interrupted run keeps what it tuned
+    return {"key": search_key(), "results": results}
+
+
+def load_tuned(path: Path = CACHE, log: Callable[[str], Any] | None = None) -> tuple[dict[str, Any], bool]:
+    """The cached tuned rules and whether they are stale (another code fingerprint or search)."""
+    if not Path(path).exists():
+        raise FileNotFoundError(2, f"no tuned rules at {path}: run `odv-ilc tune-rules` first", str(path))
+    document = read_json(path, "tuned rules")
+    stale = document.get("key") != search_key()
+    if stale and log:
+        log(f"benchmark: WARNING: {path} was tuned on other code or search settings; using its constants anyway "
+            "(rows marked rules_stale). `odv-ilc tune-rules --overwrite` re-tunes (tens of minutes).")
+    return document["results"], stale
+
+
+def tuned_for(results: dict[str, Any], track: str, family: str) -> dict[str, Any]:
+    """The tuned entry of `family` for `track` (stress: short's; norm-optimal: its one entry)."""
+    source = "short" if track not in TUNED_TRACKS else track
+    key = next(k for k in (f"{source}/{family}", f"short/{family}") if k in results)
+    return results[key]
+
+
+TRACK_NAMES = tuple(TRACKS)
