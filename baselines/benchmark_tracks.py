@@ -54,6 +54,8 @@ class TrackBenchmarkConfig:
     """Bootstrap replications."""
     workers: int | None = None
     """Worker processes (None: every core)."""
+    split: str | None = None
+    """Play every track on this split instead of its test split (pipeline checks on ``validation``)."""
     extra: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -162,7 +164,7 @@ def jobs_for(config: TrackBenchmarkConfig, tuned: dict[str, Any], runs: dict[str
     jobs = []
     for track_name in config.tracks:
         track = TRACKS[track_name]
-        split, scenarios = track.test_split, list(range(config.scenarios))
+        split, scenarios = config.split or track.test_split, list(range(config.scenarios))
         common = {"track": track_name, "split": split, "scenarios": scenarios, "seed": config.seed}
         for name in UNTUNED:
             jobs.append({**common, "name": name, "kind": "rule", "spec": ("untuned", name)})
@@ -244,6 +246,6 @@ def run_benchmark(config: TrackBenchmarkConfig, log: Callable[[str], Any] | None
     return {"rows": list(rows.values()), "default_variant": default, "strongest_rule": strongest,
             "rules_stale": stale, "config": {"scenarios": config.scenarios, "seed": config.seed,
                                              "tracks": list(config.tracks), "max_seeds": config.max_seeds,
-                                             "oracle": config.oracle, "oracle_evaluations": config.oracle_evaluations,
+                                             "oracle": config.oracle, "split_override": config.split, "oracle_evaluations": config.oracle_evaluations,
                                              "norm_optimal": config.norm_optimal, "reps": config.reps,
                                              "policies": {v: [str(p) for p in r] for v, r in runs.items()}}}

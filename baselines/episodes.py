@@ -76,7 +76,7 @@ def run_track_episode(tuner: Tuner, track: str | Track, split: str, scenario: in
     if getattr(tuner, "runner", None) is not None:  # a tuner that drives the trials itself (norm-optimal ILC)
         return tuner.runner(track, split, scenario, seed)
     shift = episode_shift(track, split, scenario)
-    env = make_track_env(iterations=track.iterations, shift=shift, split=split,
+    env = make_track_env(iterations=track.iterations, shift=shift, split=split, centre=tuner.env_kwargs.get("centre"),
                          scenario=scenario if split != "paper" else None, **inner_env_kwargs(tuner.env_kwargs))
     try:
         observation, info = env.reset(seed=seed)

@@ -2,7 +2,8 @@
 
 Variants (env kwargs of ``ODV-ZPathILCTrack-v0``, see ``odv_env.tracks``): all train on `train`
 scenarios with K drawn per episode from ``TRAIN_HORIZON`` and a shift event (train magnitudes) in
-``SHIFT_PROBABILITY`` of the episodes, on the learned action ranges of ``baselines.train``:
+``SHIFT_PROBABILITY`` of the episodes, on the learned action ranges of ``baselines.train`` with the
+action map centred on ``CENTRE``:
 
   shared     one γ and one T_L for the three axes (2 actions), the paper's advance
   per-axis   γ, T_L and the phase advance per axis (9 actions): "per-axis actions and the learned
@@ -29,6 +30,11 @@ from .io import atomic_folder, read_json, write_json
 TRAIN_HORIZON = (5, 50)
 """K per training episode, uniform: one policy for every track's K (10, 20, 50)."""
 SHIFT_PROBABILITY = 0.25
+CENTRE = (0.53, 0.15)
+"""Action 0 means γ = 0.53, T_L = 0.15 s (``odv_env.tracks.TrackEnv``'s centre): the short track's
+tuned constant (``baselines/policies/tuned_rules.json``: searched on train, picked on validation),
+rounded. A first round without it (action 0 = γ 0.71, T_L 0.55 s) reached validation scores of
+0.31-0.34 after 30 000 steps against the constant's 0.22 on short validation (protocol, Deviations)."""
 VARIANTS: dict[str, dict[str, Any]] = {
     "shared": {},
     "per-axis": {"per_axis": True, "learn_advance": True, "advance_range": [0, 100]},
@@ -45,7 +51,7 @@ def variant_env_kwargs(variant: str, split: str = "train") -> dict[str, Any]:
     if variant not in VARIANTS:
         raise ValueError(f"unknown variant {variant!r}; the variants are {sorted(VARIANTS)}")
     kwargs: dict[str, Any] = {"split": split, **{k: list(v) for k, v in LEARNED_ACTION_RANGES.items()},
-                              **VARIANTS[variant]}
+                              **VARIANTS[variant], "centre": list(CENTRE)}
     if split == "train":
         kwargs.update(horizon=list(TRAIN_HORIZON), shift_probability=SHIFT_PROBABILITY)
     else:

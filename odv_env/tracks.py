@@ -23,6 +23,9 @@ keeps one scale whatever the track) and
   entries): a tuner may know its budget, as an operator does;
 * applies the episode's shift event (fixed, or drawn with ``shift_probability`` in training) by
   giving the running trial the changed vehicle before the event's pass;
+* optionally centres the action map (``centre=(γ, T_L)``): action 0 then means those settings on
+  every axis (the paper's advance), -1 and +1 still the ends of the ranges (piecewise affine per
+  entry), so a policy starts from a sensible constant and learns departures from it;
 * pays the reward the benchmark scores: with ρ_i = mean_axes σ_i/σ_0 (ρ_0 = 1) and ρ_i =
   ``DIVERGED_RATIO`` from a divergent pass on, the step reward is ρ_{i-1} - ρ_i, so the undiscounted
   return is 1 - ρ_K: exactly one minus the benchmark's final-σ score. Train with discount 1.
@@ -48,7 +51,7 @@ K_MAX = 60
 """The inner environment's iteration budget (the largest K a track episode may have)."""
 DIVERGED_RATIO = 5.0
 """ρ of a diverged episode from its divergent pass on: the divergence threshold on σ (5 σ_0)."""
-TRACK_KWARGS = ("iterations", "horizon", "shift", "shift_probability", "shift_magnitudes")
+TRACK_KWARGS = ("iterations", "horizon", "shift", "shift_probability", "shift_magnitudes", "centre")
 """Keyword arguments of :func:`make_track_env` that belong to the wrapper (the rest: the inner env's)."""
 
 
@@ -75,8 +78,13 @@ class TrackEnv(gym.Wrapper):
     """A track episode on ``ODV-ZPathILC-v0`` (see the module docstring)."""
 
     def __init__(self, env: gym.Env, iterations: int | None = None, horizon: tuple[int, int] | None = None,
-                 shift: ShiftEvent | None = None, shift_probability: float = 0.0, shift_magnitudes: str = "in") -> None:
+                 shift: ShiftEvent | None = None, shift_probability: float = 0.0, shift_magnitudes: str = "in",
+                 centre: tuple[float, float] | None = None) -> None:
         super().__init__(env)
+        base = self.env.unwrapped
+        self.centre = None if centre is None else tuple(float(v) for v in centre)
+        self._c = (None if centre is None else
+                   np.clip(base.settings_to_action(centre[0], centre[1], base.advance), -1.0, 1.0).astype(np.float64))
         if (iterations is None) == (horizon is None):
             raise ValueError("give a track episode either iterations=K or horizon=(K_lo, K_hi), not both or neither")
         inner_k = int(self.env.unwrapped.iterations)
@@ -122,6 +130,9 @@ class TrackEnv(gym.Wrapper):
             if trial is None or not hasattr(trial, "config"):
                 raise RuntimeError("the shift track needs ODV-ZPathILC-v0's running trial (env.unwrapped._trial)")
             trial.config = apply_shift(base.scenario.config, self.shift)
+        if self._c is not None:
+            a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+            action = np.where(a >= 0, self._c + a * (1.0 - self._c), self._c + a * (1.0 + self._c)).astype(np.float32)
         obs, _, terminated, _, info = self.env.step(action)
         self._i += 1
         if terminated:
@@ -137,7 +148,8 @@ class TrackEnv(gym.Wrapper):
 
 def make_track_env(iterations: int | None = None, horizon: tuple[int, int] | None = None,
                    shift: ShiftEvent | dict | None = None, shift_probability: float = 0.0,
-                   shift_magnitudes: str = "in", **env_kwargs: Any) -> TrackEnv:
+                   shift_magnitudes: str = "in", centre: tuple[float, float] | None = None, **env_kwargs: Any
+                   ) -> TrackEnv:
     """``ODV-ZPathILC-v0`` (``env_kwargs``, iterations K_MAX) in a :class:`TrackEnv`."""
     if isinstance(shift, dict):
         shift = ShiftEvent(**shift)
@@ -145,7 +157,7 @@ def make_track_env(iterations: int | None = None, horizon: tuple[int, int] | Non
         raise ValueError("the inner env's iterations are K_MAX; give the track's K as iterations=")
     inner = gym.make("ODV-ZPathILC-v0", iterations=K_MAX, **env_kwargs)
     return TrackEnv(inner, iterations, None if horizon is None else tuple(horizon), shift, shift_probability,
-                    shift_magnitudes)
+                    shift_magnitudes, None if centre is None else tuple(centre))
 
 
 def final_ratio(rho_curve: np.ndarray) -> float:
