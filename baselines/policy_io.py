@@ -450,6 +450,7 @@ def probe_observations(loaded: LoadedPolicy, count: int = 64, seed: int = 0) -> 
     import gymnasium as gym
 
     import odv_env  # noqa: F401  (registers the ids)
+    import odv_env.tracks  # noqa: F401  (and the track env's, benchmark v2)
 
     rows = []
     for split, scenario in (("paper", None), ("train", 0), ("train", 1)):

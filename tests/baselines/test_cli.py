@@ -15,6 +15,8 @@ pytest.importorskip("stable_baselines3")
 from baselines import benchmark, cli, io  # noqa: E402
 
 DOCS = Path(__file__).resolve().parents[2] / "docs"
+SHIPPED_POLICY = benchmark.POLICIES_DIR / "ppo-shared" / "seed0"
+"""A shipped learned tuner (benchmark v2's default-variant runs live beside it)."""
 
 
 def strict_loads(text: str):
@@ -76,11 +78,11 @@ def test_benchmark_without_its_policies_is_an_error_unless_rules_only(tmp_path, 
     missing = tmp_path / "no-such-folder"
     assert cli.main(["benchmark", "--quick", "--policies", str(missing), "--out", str(tmp_path / "b")]) == 2
     line = _one_error_line(capsys.readouterr().err, "benchmark")
-    assert str(missing) in line and "--rules-only" in line
+    assert str(missing) in line and "no learned tuners" in line and "train_policies.sh" in line
     empty = tmp_path / "empty"
-    (empty / "ppo" / "seed0").mkdir(parents=True)  # a folder, but no trained policy in it
+    (empty / "ppo-shared" / "seed0").mkdir(parents=True)  # a folder, but no trained policy in it
     assert cli.main(["benchmark", "--quick", "--policies", str(empty), "--out", str(tmp_path / "b")]) == 2
-    assert "no trained policies" in capsys.readouterr().err
+    assert "no learned tuners" in capsys.readouterr().err
     assert cli.main(["benchmark", "--rules-only", "--policies", str(empty)]) == 2
     assert "takes no --policies" in capsys.readouterr().err
     assert not (tmp_path / "b").exists()
@@ -118,7 +120,7 @@ def test_json_output_and_files_are_strict(tmp_path, capsys):
     assert io.dumps({"a": (1, 2)}) == '{"a": [1, 2]}'
 
 
-@pytest.mark.parametrize("name", ["benchmark/benchmark.json", "benchmark/best_constant.json",
+@pytest.mark.parametrize("name", ["benchmark/benchmark.json",
                                   "figures/reproduce.json"])
 def test_the_shipped_json_documents_are_strict(name):
     strict_loads((DOCS / name).read_text())
@@ -138,8 +140,8 @@ def test_a_missing_tuner_path_is_one_line(tmp_path, capsys):
 @pytest.mark.parametrize("damage", ["truncate policy.pt", "truncate policy.json", "garble vecnormalize.json",
                                     "remove policy.pt"])
 def test_a_damaged_model_is_one_line_naming_the_file(tmp_path, capsys, damage):
-    run = tmp_path / "sac0"
-    shutil.copytree(benchmark.POLICIES_DIR / "sac" / "seed0", run)
+    run = tmp_path / "ppo0"
+    shutil.copytree(SHIPPED_POLICY, run)
     verb, name = damage.split()
     file = run / name
     if verb == "truncate":

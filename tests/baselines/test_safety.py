@@ -79,7 +79,7 @@ def test_benchmark_refuses_a_crafted_policies_folder_before_running_anything(tmp
     assert not (tmp_path / "b").exists()  # refused before the rules ran
 
 
-def _copy_shipped(tmp_path: Path, algo: str = "sac") -> Path:
+def _copy_shipped(tmp_path: Path, algo: str = "ppo-shared") -> Path:
     target = tmp_path / f"{algo}0"
     shutil.copytree(SHIPPED / algo / "seed0", target)
     return target
@@ -147,17 +147,20 @@ def test_a_trusted_sb3_run_converts_to_the_safe_format_with_identical_actions(tm
 
 
 def test_the_shipped_policies_are_in_the_safe_format_and_load():
+    from baselines import selection
+
     runs = sorted(SHIPPED.glob("*/seed*"))
-    assert len(runs) == 10
+    assert len(runs) == 10 and {r.parent.name for r in runs} == {"ppo-shared", "ppo-per-axis"}
     assert not list(SHIPPED.rglob("*.zip")) and not list(SHIPPED.rglob("*.pkl"))
     for run in runs:
         tuner = tuners.PolicyTuner.load(run)
-        assert tuner.name == f"rl-{run.parent.name}" and tuner.normalizer is not None
-        assert tuner.env_kwargs == {"gamma_range": [0.0, 2 ** 0.5], "t_l_range": [0.1, 1.0]}
+        assert tuner.name == "rl-ppo" and tuner.normalizer is not None
+        expected = selection.variant_env_kwargs(run.parent.name.removeprefix("ppo-"))
+        assert tuner.env_kwargs == {k: v for k, v in expected.items() if k != "split"}
 
 
 def test_vecnormalize_statistics_round_trip_exactly_through_json(tmp_path):
-    loaded = policy_io.load_policy(SHIPPED / "sac" / "seed0")
+    loaded = policy_io.load_policy(SHIPPED / "ppo-shared" / "seed0")
     state = policy_io.normalizer_state(loaded.normalizer)
     again = policy_io.frozen_normalizer(json.loads(json.dumps(state)), loaded.policy.observation_space,
                                         loaded.policy.action_space)
