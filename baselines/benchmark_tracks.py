@@ -39,7 +39,7 @@ TUNED = tuple(f for f in FAMILIES if f != "norm-optimal")
 class TrackBenchmarkConfig:
     """What the benchmark runs (defaults: the frozen protocol)."""
 
-    scenarios: int = 24
+    scenarios: int = 16
     """Test (stress) scenarios per track: 0..N-1 (test: even interp, odd extrap)."""
     seed: int = 1000
     tracks: tuple[str, ...] = tuple(TRACKS)
@@ -47,7 +47,7 @@ class TrackBenchmarkConfig:
     variants: tuple[str, ...] = VARIANTS
     max_seeds: int | None = None
     oracle: bool = True
-    oracle_evaluations: int = 16
+    oracle_evaluations: int = 12
     norm_optimal: bool = True
     tuned_rules: Path = tuning.CACHE
     reps: int = 2000
@@ -238,7 +238,7 @@ def run_benchmark(config: TrackBenchmarkConfig, log: Callable[[str], Any] | None
         if job["kind"] in ("rule", "reference") and job["spec"][0] == "family":
             entry = tuning.tuned_for(tuned, job["track"], job["spec"][1])
             row.update(params=entry["params"], validation_score=entry["validation_score"],
-                       on_bound=entry.get("on_bound", []), tuned_on=entry["track"])
+                       on_bound=tuning.on_bound(job["spec"][1], entry["x"]), tuned_on=entry["track"])
     strongest = {}
     for track in config.tracks:
         candidates = {f: tuning.tuned_for(tuned, track, f)["validation_score"] for f in TUNED}

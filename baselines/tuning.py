@@ -3,8 +3,8 @@
 For each track and family (``baselines.rules.FAMILIES``): ``scipy.optimize.differential_evolution``
 minimises the mean final-σ score over ``TRAIN_SCENARIOS`` fixed `train` episodes (common random
 numbers: every candidate meets the same scenarios and noise) with a fixed evaluation budget
-(``BUDGET_EPISODES`` train episodes per family and track, about the learned tuner's training episodes
-divided over the tuned tracks); the ``FINALISTS`` best distinct candidates are then scored on
+(``TRACK_BUDGET`` train episodes per family and track: 360 on short, 180 on long and shift, about
+the learned tuner's training budget or more); the ``FINALISTS`` best distinct candidates are then scored on
 ``VALIDATION_SCENARIOS`` `validation` episodes and the best there is the family's tuned rule.
 `stress` has no training scenarios of its own (it lies beyond every training range by design), so
 its rules are short's (same K). ``norm-optimal`` is ~30x dearer per episode: a 1-D search of
@@ -39,6 +39,9 @@ TUNED_TRACKS = ("short", "long", "shift")
 TRAIN_SCENARIOS = 6
 TRAIN_SEED = 20_000
 BUDGET_EPISODES = 360
+TRACK_BUDGET = {"short": 360, "long": 180, "shift": 180}
+"""Train episodes per family and track: the dear tracks get half (in steps the rules still get more
+than the learned tuner: 3 600 + 9 000 + 3 600 per family against 12 000 training steps)."""
 VALIDATION_SCENARIOS = 12
 VALIDATION_SEED = 60_000
 FINALISTS = 3
@@ -51,6 +54,7 @@ def search_key() -> dict[str, Any]:
 
     return {"code": code_fingerprint(), "budget": BUDGET_EPISODES, "train_scenarios": TRAIN_SCENARIOS,
             "validation_scenarios": VALIDATION_SCENARIOS, "finalists": FINALISTS, "tracks": list(TUNED_TRACKS),
+            "track_budget": TRACK_BUDGET,
             "families": {name: [list(b) for b in f.bounds] for name, f in FAMILIES.items()}}
 
 
@@ -94,8 +98,7 @@ def tune_family(family: str, track: str, budget: int = BUDGET_EPISODES, train_sc
         valid = _score(family, np.array(x), track, "validation", validation_scenarios, VALIDATION_SEED)
         picked.append({"x": list(x), "train_score": train_value, "validation_score": valid})
     best = min(picked, key=lambda p: p["validation_score"])
-    edges = [f.names[j] for j, (lo, hi) in enumerate(f.bounds)
-             if abs(best["x"][j] - lo) < 0.02 * (hi - lo) or abs(best["x"][j] - hi) < 0.02 * (hi - lo)]
+    edges = on_bound(family, best["x"])
     result = {"family": family, "track": track, "params": f.params(best["x"]), "x": best["x"],
               "train_score": best["train_score"], "validation_score": best["validation_score"],
               "finalists": picked, "train_episodes": len(seen) * train_scenarios,
@@ -123,7 +126,7 @@ def tune_norm_optimal(log: Callable[[str], Any] | None = None) -> dict[str, Any]
     result = {"family": "norm-optimal", "track": "short", "params": FAMILIES["norm-optimal"].params(best["x"]),
               "x": best["x"], "train_score": best["train_score"], "validation_score": best["validation_score"],
               "finalists": picked, "train_episodes": len(grid) * n, "validation_episodes": 8,
-              "on_bound": [], "grid": [{"x": [g], "train_score": v} for v, g in scores],
+              "on_bound": on_bound("norm-optimal", best["x"]), "grid": [{"x": [g], "train_score": v} for v, g in scores],
               "wall_time_s": time.perf_counter() - start}
     if log:
         log(f"tune-rules: norm-optimal: {result['params']} validation {best['validation_score']:.4f}")
@@ -143,11 +146,18 @@ def tune_rules(tracks: tuple[str, ...] = TUNED_TRACKS, families: tuple[str, ...]
                 if key in results or (family == "norm-optimal" and track != "short"):
                     continue
                 results[key] = (tune_norm_optimal(log) if family == "norm-optimal"
-                                else tune_family(family, track, log=log))
+                                else tune_family(family, track, budget=TRACK_BUDGET.get(track, BUDGET_EPISODES), log=log))
                 document = {"key": search_key(), "results": results}
                 if out is not None:
                     write_json(out, document)  # after each family: an interrupted run keeps what it tuned
     return {"key": search_key(), "results": results}
+
+
+def on_bound(family: str, x: list[float], share: float = 0.02) -> list[str]:
+    """The parameters of a tuned ``x`` within ``share`` of their search range from a bound."""
+    f = FAMILIES[family]
+    return [f.names[j] for j, (lo, hi) in enumerate(f.bounds)
+            if abs(x[j] - lo) <= share * (hi - lo) or abs(x[j] - hi) <= share * (hi - lo)]
 
 
 def load_tuned(path: Path = CACHE, log: Callable[[str], Any] | None = None) -> tuple[dict[str, Any], bool]:

@@ -10,13 +10,13 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 variants=("$@")
 [ ${#variants[@]} -gt 0 ] || variants=(shared per-axis)
-STEPS="${STEPS:-24000}"
+STEPS="${STEPS:-12000}"
 lane() {
   local variant="$1"
   for seed in 0 1 2 3 4; do
     out="runs/v2/ppo-$variant/seed$seed"
     nice -n 5 odv-ilc train --algo ppo --variant "$variant" --seed "$seed" --total-timesteps "$STEPS" \
-      --eval-freq 2000 --eval-episodes 9 --checkpoint-freq 5000 --out "$out" --no-progress --resume
+      --eval-freq 2000 --eval-episodes 9 --checkpoint-freq 4000 --out "$out" --no-progress --resume
     dest="baselines/policies/ppo-$variant/seed$seed"
     rm -rf "$dest.tmp" && mkdir -p "$dest.tmp"
     cp "$out/best/policy.json" "$out/best/policy.pt" "$out/best/vecnormalize.json" "$dest.tmp/"

@@ -103,25 +103,41 @@ def test_sac_trains_and_saves_its_replay_buffer(tmp_path):
     assert latest["num_timesteps"] == 48 and (out / "checkpoints" / "48" / latest["replay_buffer"]).exists()
 
 
-def test_quick_benchmark_on_two_scenarios_has_every_row(tmp_path, trained, capsys):
+def test_the_single_split_benchmark_takes_a_trained_policy(tmp_path, trained, capsys):
+    # the v1 benchmark (another plant, or a policy of ODV-ZPathILC-v0 as here) with the rules alone
     out, _ = trained
     policies = tmp_path / "policies"
     (policies / "ppo").mkdir(parents=True)
     (policies / "ppo" / "seed0").symlink_to(out, target_is_directory=True)
-    (policies / "ppo" / "seed1").symlink_to(out, target_is_directory=True)
-    code = cli.main(["benchmark", "--quick", "--scenarios", "2", "--paper-episodes", "2", "--policies", str(policies),
-                     "--out", str(tmp_path / "bench"), "--json"])
+    config = benchmark.BenchmarkConfig(test_scenarios=1, paper_episodes=1, iterations=2, best_constant_episodes=1,
+                                       best_constant_cache=None, policies=policies, algos=("ppo",))
+    document = benchmark.run_benchmark(config)
+    assert {("test", "rl-ppo"), ("paper", "rl-ppo")} <= {(r["split"], r["tuner"]) for r in document["rows"]}
+
+
+def test_quick_track_benchmark_has_every_row_and_the_protocols_keys(tmp_path, capsys):
+    from baselines.benchmark_tracks import POLICIES_DIR
+
+    if not (POLICIES_DIR / "ppo-shared" / "seed0" / "policy.json").exists():
+        pytest.skip("no shipped v2 policy yet")
+    code = cli.main(["benchmark", "--quick", "--tracks", "short,shift", "--scenarios", "2", "--max-seeds", "1",
+                     "--workers", "1", "--out", str(tmp_path / "bench"), "--json"])
     assert code == 0
     document = json.loads(capsys.readouterr().out)
-    names = {(r["split"], r["tuner"]) for r in document["rows"]}
-    for split in ("test", "paper"):
-        for tuner in ("pi-only", "pi-ff", "paper", "adaptive", "design", "best-constant", "p-type", "rl-ppo"):
-            assert (split, tuner) in names
+    names = {(r["track"], r["tuner"]) for r in document["rows"]}
+    for track in ("short", "shift"):
+        for tuner in ("pi-only", "paper", "constant", "per-axis", "two-phase", "geometric", "sa", "adaptive",
+                      "ppo-shared", "ppo-per-axis"):
+            assert (track, tuner) in names
     for row in document["rows"]:
-        assert set(row) >= {"tuner", "split", "final_sigma", "auc", "iterations_to_half", "diverged_share"}
-        assert set(row["final_sigma"]) >= {"mean", "ci95"}
-    for name in ("benchmark.md", "benchmark.csv", "learning_curves_test.png", "schedules_test.png"):
+        assert set(row) >= {"track", "tuner", "split", "iqm", "mean", "prob_improvement", "diverged_share"}
+        assert set(row["iqm"]) == {"value", "ci95"} and set(row["mean"]) == {"value", "ci95"}
+    assert {c["track"] for c in document["comparisons"]} == {"short", "shift"}
+    for name in ("benchmark.md", "benchmark.csv", "episodes.csv", "performance_profiles.png",
+                 "probability_of_improvement.png", "learning_curves.png", "schedules_per_seed.png"):
         assert (tmp_path / "bench" / name).stat().st_size > 0
+    header = (tmp_path / "bench" / "episodes.csv").read_text().splitlines()[0]
+    assert header.startswith("tuner,training_seed,track,split,scenario,group,reset_seed,iteration,sigma_x_m")
 
 
 def test_evaluate_cli_prints_json(capsys):
@@ -141,19 +157,16 @@ def test_bad_tuner_specs_get_clear_errors():
 
 
 @pytest.mark.benchmark
-def test_the_shipped_learned_tuner_is_not_worse_than_the_paper_rule_on_the_paper_split():
-    # The shipped default learned tuner is SAC (README, "Learned tuning"); PPO's seed 3 is worse
-    # than the paper's rule on this split, which the README reports rather than hides.
-    config = benchmark.BenchmarkConfig(test_scenarios=2, paper_episodes=5)
-    document = benchmark.run_benchmark(config)
-    rows = {(r["split"], r["tuner"]): r for r in document["rows"]}
-    assert ("paper", "rl-sac") in rows, "no shipped SAC policy found"
-    for metric in ("final_sigma", "auc"):
-        assert rows[("paper", "rl-sac")][metric]["mean"] <= rows[("paper", "paper")][metric]["mean"], metric
-    for split in ("test", "paper"):
-        for tuner in ("pi-only", "pi-ff", "paper", "adaptive", "design", "best-constant", "p-type", "rl-ppo", "rl-sac"):
-            assert (split, tuner) in rows
-    assert {r["seeds"] for r in document["rows"] if r["tuner"].startswith("rl-")} == {5}
+def test_the_shipped_benchmark_document_has_every_track_and_tuner():
+    from pathlib import Path
+
+    document = json.loads((Path(__file__).resolve().parents[2] / "docs" / "benchmark" / "benchmark.json").read_text())
+    rows = {(r["track"], r["tuner"]): r for r in document["rows"]}
+    for track in ("short", "long", "shift", "stress"):
+        for tuner in ("pi-only", "paper", "constant", "oracle", "norm-optimal", "ppo-shared", "ppo-per-axis"):
+            assert (track, tuner) in rows
+    assert {r["seeds"] for r in document["rows"] if r["kind"] == "learned"} == {5}
+    assert len(document["comparisons"]) == 8 and all("p_holm" in c for c in document["comparisons"])
 
 
 def test_train_cli_prints_only_json_on_stdout(tmp_path, capsys):
