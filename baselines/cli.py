@@ -382,7 +382,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "--env/--rules-only: 5 test scenarios, 2 paper episodes)")
     p.add_argument("--env", default=None, help=ENV_HELP + "; runs the single-split benchmark (v1): its one split, "
                                                           "custom, has --scenarios episodes")
-    p.add_argument("--scenarios", type=_count, default=None, help="scenarios per track (default 24; v1: 20)")
+    p.add_argument("--scenarios", type=_count, default=None, help="scenarios per track (default 16; v1: 20)")
     p.add_argument("--tracks", default=None, help="comma-separated tracks (default short,long,shift,stress)")
     p.add_argument("--workers", type=_count, default=None, help="worker processes (default: every core)")
     p.add_argument("--no-oracle", action="store_true", help="leave out the hindsight oracle constant")
