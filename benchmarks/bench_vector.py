@@ -4,7 +4,8 @@ compare across runs; the script prints the load average too).
 
   ILC     ``ODV-ZPathILC-v0``: one single env (``gymnasium.make``, one core) against
           ``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")`` for N = 1, 2, 8, 32
-          (its sub-envs on a thread pool over the cores); goal N = 8 >= 1.8x on 2 cores.
+          (the N updates vectorised, the N passes in one batched kernel call on all cores);
+          goal N = 8 >= 1.8x on 2 cores.
   ZPATH   ``ODV-ZPath-v0``: one single env against the batched env with N = 64 (every period of
           the 64 in one jitted call); goal >= 3x.
   TRAIN   SB3 SAC and PPO training steps/s on ``ODV-ZPathILC-v0`` with the shipped hyperparameters

@@ -7,16 +7,14 @@ seeding, ``render``, ``call``/``get_attr``/``set_attr`` and the vector info conv
 (``_add_info``) inherited; what they replace is *how the N steps run*:
 
 ``ZPathILCVectorEnv`` (``ODV-ZPathILC-v0``)
-    A step is one LSI² update and one 3001-period pass per sub-environment, ~6-10 ms of work each.
-    The kernel's ``advance`` releases the GIL (``nogil=True``), so the N sub-environments' steps
-    (and resets: iteration 0 is a pass too) run on a thread pool of ``num_threads`` workers
-    (default: the cores this process may use). Threads rather than one batched kernel call: the
-    update between passes (filter, DFT features, projection; about half a step, measured) runs
-    per sub-environment anyway, and with a thread per core one sub-environment's update overlaps
-    another's pass, which a single prange over the passes would serialise behind all the updates.
-    The update holds the GIL for most of its small numpy operations, so it is what caps the gain
-    (the README's Speed section). Each thread owns whole sub-environments, so nothing is shared
-    but read-only trajectories and the thread-safe trajectory cache.
+    A step is one LSI² update and one 3001-period pass per sub-environment. The step is the single
+    environment's, cut at its pass: every sub-environment checks its action and gives its
+    settings, then the N updates run as one vectorised ``ilc.next_feedforwards`` call (one numba
+    loop over all N x 3 axes), the N passes -- and the feedback-only passes of the sub-environments
+    that autoreset -- as one batched kernel call on ``num_threads`` of numba's threads
+    (``odv_env.run_trials``, a prange over the passes), and the N observations' spectral features
+    as one FFT call; each sub-environment then books its pass. The same functions as the single
+    environment on the same numbers, so sub-environment i gives exactly what it gives alone.
 
 ``ZPathVectorEnv`` (``ODV-ZPath-v0``)
     A step is one 0.01 s control period, ~1 us of kernel work: stepping sub-environments one by
@@ -36,18 +34,21 @@ seeding, ``render``, ``call``/``get_attr``/``set_attr`` and the vector info conv
 from __future__ import annotations
 
 import functools
-import os
-from concurrent.futures import ThreadPoolExecutor
 from copy import deepcopy
 from typing import Any, Callable, Sequence
 
+import numba
 import numpy as np
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from gymnasium.vector.utils import concatenate, iterate
 from numba import njit
 
+import ilc
+
 from .. import kernel
 from ..simulator import KernelArrays
+from ..trial import run_trials
+from .trial_to_trial import spectral_features
 from .zpath import _period
 
 __all__ = ["ZPathILCVectorEnv", "ZPathVectorEnv", "make_zpath_ilc_vector", "make_zpath_vector"]
@@ -71,30 +72,30 @@ def _seeds(seed: int | Sequence[int | None] | None, n: int) -> list[int | None]:
     return seeds
 
 
-def _cores() -> int:
-    """The cores this process may run on (not numba's thread count: trainers pin that to 1)."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not on Linux
-        return os.cpu_count() or 1
-
-
 class ZPathILCVectorEnv(SyncVectorEnv):
-    """N ``ZPathILCEnv`` sub-environments stepped on a thread pool (see the module docstring)."""
+    """N ``ZPathILCEnv`` sub-environments whose passes run in one batched kernel call (module docstring)."""
 
     def __init__(self, env_fns: Sequence[Callable[[], Any]], num_threads: int | None = None) -> None:
         super().__init__(env_fns, copy=True, autoreset_mode=AutoresetMode.NEXT_STEP)
         if num_threads is not None and not (isinstance(num_threads, (int, np.integer)) and num_threads >= 1):
-            raise ValueError(f"num_threads must be an int >= 1 or None (the cores), got {num_threads!r}")
-        workers = min(self.num_envs, int(num_threads or _cores()))
-        self.num_threads = workers
-        self._pool: ThreadPoolExecutor | None = ThreadPoolExecutor(workers, "odv-vec") if workers > 1 else None
+            raise ValueError(f"num_threads must be an int >= 1 or None (all of numba's), got {num_threads!r}")
+        for env in self.envs:
+            if not hasattr(env, "_reset_prepare"):
+                raise TypeError(f"ZPathILCVectorEnv needs unwrapped ZPathILCEnv sub-environments, got {env!r}")
+        self.num_threads = int(num_threads or numba.config.NUMBA_NUM_THREADS)  # at most numba's, when used
 
-    def _map(self, fn: Callable[[int], Any], indices: Sequence[int]) -> list[Any]:
-        """fn(i) for every index, on the pool; results in order, the first exception re-raised."""
-        if self._pool is None or len(indices) < 2:
-            return [fn(i) for i in indices]
-        return list(self._pool.map(fn, indices))
+    def _run(self, runs: list[tuple[int, np.ndarray]]) -> tuple[list[tuple[np.ndarray, ...]], list[np.ndarray | None]]:
+        """The passes of ``runs`` ((sub-env, u_ff) pairs) in one kernel call, and their spectral features."""
+        if not runs:
+            return [], []
+        threads = numba.get_num_threads()
+        numba.set_num_threads(max(1, min(self.num_threads, len(runs), numba.config.NUMBA_NUM_THREADS)))
+        try:
+            outputs = run_trials([self.envs[i]._trial for i, _ in runs], [u for _, u in runs])
+        finally:
+            numba.set_num_threads(threads)
+        return outputs, _features([u for _, u in runs], [out[1] for out in outputs], self.envs[0].dt,
+                                  self.envs[0].high_frequency_hz)
 
     def reset(self, *, seed: int | Sequence[int | None] | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
@@ -111,10 +112,11 @@ class ZPathILCVectorEnv(SyncVectorEnv):
         self._truncations[mask] = False
         self._autoreset_envs[mask] = False
         indices = np.flatnonzero(mask).tolist()
-        results = self._map(lambda i: self.envs[i].reset(seed=seeds[i], options=options), indices)
+        runs = [(i, self.envs[i]._reset_prepare(seeds[i], options)) for i in indices]
+        outputs, features = self._run(runs)
         infos: dict[str, Any] = {}
-        for i, (obs, info) in zip(indices, results):
-            self._env_obs[i] = obs
+        for (i, u_ff), out, feat in zip(runs, outputs, features):
+            self._env_obs[i], info = self.envs[i]._reset_finish(u_ff, out, feat)
             infos = self._add_info(infos, info, i)
         self._observations = concatenate(self.single_observation_space, self._env_obs, self._observations)
         return deepcopy(self._observations), infos
@@ -124,16 +126,32 @@ class ZPathILCVectorEnv(SyncVectorEnv):
         if len(actions) != self.num_envs:
             raise ValueError(f"actions must have one row per sub-environment ({self.num_envs}), got {len(actions)}")
         autoreset = self._autoreset_envs.copy()
-
-        def one(i: int) -> tuple:
-            env = self.envs[i]
-            if autoreset[i]:
-                obs, info = env.reset()
-                return obs, 0.0, False, False, info
-            return env.step(actions[i])
-
+        stepping = [i for i in range(self.num_envs) if not autoreset[i]]
+        envs = self.envs
+        try:  # every action is checked before anything runs
+            settings = {i: envs[i]._step_settings(actions[i]) for i in stepping}
+        except ValueError as exc:
+            bad = next(i for i in stepping if not _valid(envs[i], actions[i]))
+            raise ValueError(f"sub-environment {bad}: {exc}") from None
+        live = [i for i in stepping if not envs[i].history.diverged]
+        updates = ilc.next_feedforwards([envs[i]._learner for i in live], [envs[i].history for i in live],
+                                        [settings[i] for i in live])
+        u_ff: dict[int, np.ndarray | None] = {i: None for i in stepping}
+        for i, u in zip(live, updates):
+            u_ff[i] = envs[i]._step_feedforward(settings[i], u)
+        runs = [(i, u) for i, u in u_ff.items() if u is not None]
+        runs += [(i, envs[i]._reset_prepare(None, None)) for i in range(self.num_envs) if autoreset[i]]
+        outputs, features = self._run(runs)
+        ran = {i: (u, out, feat) for (i, u), out, feat in zip(runs, outputs, features)}
         infos: dict[str, Any] = {}
-        for i, (obs, reward, terminated, truncated, info) in enumerate(self._map(one, range(self.num_envs))):
+        for i in range(self.num_envs):
+            if autoreset[i]:
+                u, out, feat = ran[i]
+                obs, info = envs[i]._reset_finish(u, out, feat)
+                reward, terminated, truncated = 0.0, False, False
+            else:
+                u, out, feat = ran.get(i, (None, None, None))
+                obs, reward, terminated, truncated, info = envs[i]._step_finish(settings[i], u, out, feat)
             self._env_obs[i] = obs
             self._rewards[i], self._terminations[i], self._truncations[i] = reward, terminated, truncated
             infos = self._add_info(infos, info, i)
@@ -142,11 +160,30 @@ class ZPathILCVectorEnv(SyncVectorEnv):
         return (deepcopy(self._observations), np.copy(self._rewards), np.copy(self._terminations),
                 np.copy(self._truncations), infos)
 
-    def close_extras(self, **kwargs: Any) -> None:
-        if self._pool is not None:
-            self._pool.shutdown(wait=True)
-            self._pool = None
-        super().close_extras(**kwargs)
+
+def _valid(env: Any, action: Any) -> bool:
+    try:
+        env._step_settings(action)
+    except ValueError:
+        return False
+    return True
+
+
+def _features(u_ffs: list[np.ndarray], u_fbs: list[np.ndarray], dt: float,
+              high_frequency_hz: float) -> list[np.ndarray | None]:
+    """``spectral_features`` of many passes, one call per signal shape; None for a non-finite pass
+    (its sub-environment keeps its last values)."""
+    out: list[np.ndarray | None] = [None] * len(u_ffs)
+    groups: dict[tuple[int, ...], list[int]] = {}
+    for j, (u_ff, u_fb) in enumerate(zip(u_ffs, u_fbs)):
+        if np.all(np.isfinite(u_fb)) and np.all(np.isfinite(u_ff)):
+            groups.setdefault(u_fb.shape, []).append(j)
+    for members in groups.values():
+        rows = spectral_features(np.stack([u_fbs[j] for j in members]), np.stack([u_ffs[j] for j in members]), dt,
+                                 high_frequency_hz)
+        for j, row in zip(members, rows):
+            out[j] = row
+    return out
 
 
 @njit(cache=True, nogil=True)

@@ -167,21 +167,39 @@ class ZPathILCEnv(TrialToTrialCore, gym.Env[np.ndarray, np.ndarray]):
     # ------------------------------------------------------------------ gymnasium API
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
+        u_ff = self._reset_prepare(seed, options)
+        return self._reset_finish(u_ff, self._trial(u_ff.copy()))
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        settings = self._step_settings(action)
+        u_ff = self._step_feedforward(settings)
+        return self._step_finish(settings, u_ff, None if u_ff is None else self._trial(u_ff.copy()))
+
+    # The halves of reset and step around their pass, for ``ZPathILCVectorEnv``, which runs the
+    # passes of all its sub-environments in one kernel call in between.
+
+    def _reset_prepare(self, seed: int | None, options: dict[str, Any] | None) -> np.ndarray:
+        """Seed, pick the scenario and the noise seed; iteration 0's feedforward (zeros)."""
         super().reset(seed=seed)
         self.scenario = episode_scenario(self.split, self._scenario, self._script, self._config, options,
                                          self.np_random)
         self.trajectory = self.scenario.trajectory(self.dt)
         self.noise_seed = int(self.np_random.integers(2**63 - 1))
         trial = Trial(self.trajectory, self.scenario.config, seed=self.noise_seed)
-        obs, info = self._core_reset(trial, self.trajectory.n, self.learner(self.scenario.config),
-                                     {"noise_seed": self.noise_seed, "scenario": self.scenario.name})
-        self._first = trial.last
+        return self._reset_begin(trial, self.trajectory.n, self.learner(self.scenario.config),
+                                 {"noise_seed": self.noise_seed, "scenario": self.scenario.name})
+
+    def _reset_finish(self, u_ff: np.ndarray, outputs: tuple[np.ndarray, ...],
+                      features: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
+        obs, info = self._reset_end(u_ff, outputs, features)
+        self._first = self._trial.last
         if self.render_mode == "human":
             self.render()
         return obs, info
 
-    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
-        result = self._core_step(action)
+    def _step_finish(self, settings: ilc.Settings, u_ff: np.ndarray | None, outputs: tuple[np.ndarray, ...] | None,
+                     features: np.ndarray | None = None) -> tuple[np.ndarray, float, bool, bool, dict]:
+        result = self._step_end(settings, u_ff, outputs, features)
         if self.render_mode == "human":
             self.render()
         return result

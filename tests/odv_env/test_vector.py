@@ -163,3 +163,45 @@ def test_ilc_sub_env_i_equals_a_single_env_seeded_s_plus_i():
         assert abs(step[1][i] - r) <= 1e-12 and step[2][i] == term and step[3][i] == trunc
         assert abs(step[4]["sigma"]["x"][i] - info["sigma"]["x"]) <= 1e-12
     envs.close()
+
+
+def test_ilc_batched_runs_different_paths_failed_passes_and_divergence_as_the_single_envs():
+    # one batch: two path lengths, a vehicle whose passes go NaN (iteration 0 fails), and a run that
+    # diverges (any growth of σ counts); every sub-env still equals its single env through the autoresets
+    fns = [functools.partial(ZPathILCEnv, script=ILC_PATH, iterations=3),
+           functools.partial(ZPathILCEnv, script=ILC_PATH + "translate(0,1,1);", iterations=3),
+           functools.partial(ZPathILCEnv, script=ILC_PATH, config=LIGHT_DRIVE, iterations=3),
+           functools.partial(ZPathILCEnv, script=ILC_PATH, iterations=3, divergence_factor=1.01)]
+    native, reference = ZPathILCVectorEnv(fns, num_threads=2), SyncVectorEnv(fns)
+    rng = np.random.default_rng(4)
+    assert_same(native.reset(seed=5), reference.reset(seed=5))
+    ended = 0
+    for _ in range(9):
+        actions = rng.uniform(-1, 1, native.action_space.shape).astype(np.float32)
+        got, want = native.step(actions), reference.step(actions)
+        assert_same(got, want)
+        ended += int(np.sum(got[2]))
+    assert ended >= 2  # the failed and the diverging sub-envs terminated
+    native.close()
+
+
+def test_ilc_batched_refuses_a_bad_action_naming_the_sub_env_before_running_anything():
+    envs = gym.make_vec(ILC, num_envs=2, vectorization_mode="vector_entry_point", iterations=2, script=ILC_PATH)
+    envs.reset(seed=0)
+    passes = [env._trial.passes for env in envs.envs]
+    with pytest.raises(ValueError, match="sub-environment 1: action must be finite"):
+        envs.step(np.array([[0.0, 0.0], [np.nan, 0.0]], np.float32))
+    assert [env._trial.passes for env in envs.envs] == passes
+    envs.close()
+
+
+def test_simulate_batch_of_different_paths_is_each_pass_alone():
+    trajectories = [odv_env.trajectory(ILC_PATH), odv_env.trajectory(SHORT), odv_env.trajectory(ILC_PATH)]
+    configs = [SimConfig(), SimConfig(vehicle=VehicleParams(mass_kg=1000.0)), SimConfig()]
+    rng = np.random.default_rng(0)
+    u_ffs = [0.05 * rng.standard_normal((len(t.t), 3)) for t in trajectories]
+    batch = odv_env.simulate_batch(trajectories, u_ffs, configs, [[1, 2], 3, [4, 0]])
+    for result, tr, u, c, seed in zip(batch, trajectories, u_ffs, configs, [[1, 2], 3, [4, 0]]):
+        alone = odv_env.simulate_pass(tr, u, c, seed)
+        for name in ("error", "u_fb", "true_pose", "command", "wheel_speed", "saturation"):
+            np.testing.assert_array_equal(getattr(result, name), getattr(alone, name), err_msg=name)
