@@ -108,3 +108,33 @@ def test_probability_of_improvement_holm_cvar_and_the_verdict():
     assert stats.verdict(0.05, 0.01) == "learned worse" and stats.verdict(-0.2, 0.2) == "no difference"
     p = stats.paired(low, high)
     assert p["mean_difference"] == pytest.approx(-0.2) and p["learned_better_share"] == 1.0 and p["p_value"] < 0.05
+
+
+# ------------------------------------------------------------------------------------------ tuning
+
+
+def test_a_tiny_search_tunes_within_its_bounds_and_picks_on_validation(monkeypatch):
+    from baselines import tuning
+
+    monkeypatch.setattr(tuning, "FINALISTS", 2)
+    result = tuning.tune_family("constant", "short", budget=12, train_scenarios=2, validation_scenarios=1)
+    (g_lo, g_hi), (t_lo, t_hi) = FAMILIES["constant"].bounds
+    assert g_lo <= result["params"]["gamma"] <= g_hi and t_lo <= result["params"]["t_l"] <= t_hi
+    assert result["validation_score"] == min(f["validation_score"] for f in result["finalists"])
+    assert result["train_episodes"] >= 12 and result["validation_episodes"] == 2
+
+
+def test_a_stale_rule_cache_warns_and_is_used_anyway(tmp_path):
+    from baselines import tuning
+    from baselines.io import write_json
+
+    entry = {"family": "constant", "track": "short", "params": {"gamma": 0.5, "t_l": 0.2}, "x": [0.5, 0.2],
+             "validation_score": 0.2}
+    path = write_json(tmp_path / "tuned.json", {"key": {"code": "another"}, "results": {"short/constant": entry}})
+    said = []
+    results, stale = tuning.load_tuned(path, said.append)
+    assert stale and "tune-rules" in said[0] and tuning.tuned_for(results, "stress", "constant") == entry
+    write_json(path, {"key": tuning.search_key(), "results": {"short/constant": entry}})
+    assert tuning.load_tuned(path, said.append)[1] is False and len(said) == 1
+    with pytest.raises(FileNotFoundError, match="tune-rules"):
+        tuning.load_tuned(tmp_path / "missing.json")
