@@ -1,6 +1,9 @@
 #!/usr/bin/env bash
-# Set-up and entry point: `bash run.sh main` runs the main job (the paper reproduction, then the
-# rule-based against learned benchmark on the shipped policies), `bash run.sh test` the tests.
+# Set-up and entry point: `bash run.sh main` runs the main job (the paper reproduction, then
+# benchmark v2 on the shipped policies and tuned rules, every track at the main size: 6 scenarios
+# per track, no oracle; `bash run.sh main --quick` runs the benchmark's --quick variant instead; any
+# other arguments go to `odv-ilc benchmark`), `bash run.sh test` the tests. The full protocol's
+# benchmark (docs/benchmark/) is `odv-ilc benchmark --out docs/benchmark`.
 # Either one creates the virtual environment (.venv, or $VENV) and installs the project into it
 # the first time (torch's CPU wheel first, so that pip does not pick a multi-GB CUDA build).
 set -euo pipefail
@@ -24,6 +27,7 @@ job="${1:-}"
 case "$job" in
   main)
     odv-ilc reproduce --out results/reproduce
+    if [ $# -eq 0 ]; then set -- --scenarios 6 --no-oracle; fi
     odv-ilc benchmark --out results/benchmark "$@"
     ;;
   test)

@@ -224,3 +224,10 @@ def write_outputs(document: dict[str, Any], out: Path) -> dict[str, Any]:
     write_text(out / "benchmark.md", markdown(document))
     write_text(out / "benchmark.csv", csv_text(document))
     return document
+
+
+def run_and_write(config: Any, out: Path, log: Any = None, show_progress: bool = False) -> dict[str, Any]:
+    """Run the track benchmark (``baselines.benchmark_tracks.TrackBenchmarkConfig``), analyse, write."""
+    from .benchmark_tracks import run_benchmark
+
+    return write_outputs(analyse(run_benchmark(config, log=log, show_progress=show_progress)), Path(out))

@@ -196,12 +196,9 @@ def _benchmark_tracks(args: argparse.Namespace) -> int:
                                    "policies": args.policies and Path(args.policies), "max_seeds": args.max_seeds,
                                    "workers": args.workers,
                                    "tracks": args.tracks and tuple(args.tracks.split(","))}.items() if v is not None}
-    if args.no_oracle:
-        overrides["oracle"] = False
-    config = make(**overrides)
+    overrides.update({"oracle": False} if args.no_oracle else {})
     out = _prepare_out(args.out)
-    raw = benchmark_tracks.run_benchmark(config, log=_log, show_progress=_show_progress(args))
-    document = benchmark_report.write_outputs(benchmark_report.analyse(raw), out)
+    document = benchmark_report.run_and_write(make(**overrides), out, _log, _show_progress(args))
     _log(f"benchmark: wrote {args.out}/benchmark.json, .md, .csv, episodes.csv and {len(document['figures'])} figures")
     _emit(args, document, benchmark_report.markdown(document))
     return 0
@@ -337,13 +334,10 @@ def build_parser() -> argparse.ArgumentParser:
                       help="continue the run in --out from its newest checkpoint, with its config.json's algo and "
                            "hyperparameters (an empty or missing --out starts afresh)")
     mode.add_argument("--overwrite", action="store_true", help="replace the run in --out")
-    p.add_argument("--variant", default=None, choices=("shared", "per-axis"),
-                   help="benchmark v2: train on ODV-ZPathILCTrack-v0 (random K, shift events, reward = the final-σ "
-                        "score) with this action variant; the checkpoint is chosen on `validation` "
-                        "(baselines.selection)")
+    p.add_argument("--variant", default=None, choices=("shared", "per-axis"), help="benchmark v2: train on "
+                   "ODV-ZPathILCTrack-v0 with this action variant, checkpoint chosen on validation (baselines.selection)")
     p.add_argument("--hyperparams", default=None, help="zoo-format YAML (default baselines/hyperparams/<algo>.yml)")
-    p.add_argument("--eval-freq", type=_count, default=None,
-                   help="evaluate on `validation` every N steps (default 2000)")
+    p.add_argument("--eval-freq", type=_count, default=None, help="evaluate on `validation` every N steps (default 2000)")
     p.add_argument("--eval-episodes", type=_count, default=None, help="episodes per evaluation (default 10)")
     p.add_argument("--checkpoint-freq", type=_count, default=None, help="checkpoint every N steps (default 2000)")
     p.add_argument("--vec-env", choices=("batched", "subproc", "dummy"), default=None,
