@@ -29,7 +29,8 @@ from .parallel import cores, progress
 from .rules import FAMILIES, untuned
 
 POLICIES_DIR = Path(__file__).parent / "policies"
-VARIANTS = ("ppo-shared", "ppo-per-axis")
+VARIANTS = ("ppo-shared", "ppo-per-axis", "ppo-shared-fine")
+"""Learned variants (folders under policies/); the missing ones are left out. -fine: the second round."""
 UNTUNED = ("pi-only", "paper")
 TUNED = tuple(f for f in FAMILIES if f != "norm-optimal")
 """The families tuned at an equal budget: the candidates for "strongest rule"."""
@@ -248,4 +249,13 @@ def run_benchmark(config: TrackBenchmarkConfig, log: Callable[[str], Any] | None
                                              "tracks": list(config.tracks), "max_seeds": config.max_seeds,
                                              "oracle": config.oracle, "split_override": config.split, "oracle_evaluations": config.oracle_evaluations,
                                              "norm_optimal": config.norm_optimal, "reps": config.reps,
-                                             "policies": {v: [str(p) for p in r] for v, r in runs.items()}}}
+                                             "policies": {v: [_shown(p) for p in r] for v, r in runs.items()}}}
+
+
+def _shown(path: Path) -> str:
+    """A policy folder as the document shows it: relative to the repository when inside it."""
+    root = POLICIES_DIR.parent.parent
+    try:
+        return str(Path(path).resolve().relative_to(root.resolve()))
+    except ValueError:
+        return str(path)

@@ -5,6 +5,8 @@
 # train side by side (one process each; `nice`). Each run keeps the checkpoint chosen on
 # `validation` (best/); that policy, its statistics, config, summary and eval.json go to
 # baselines/policies/ppo-<variant>/seed<k>/ (checkpoints and TensorBoard logs stay in runs/).
+# A name with the suffix -fine (e.g. shared-fine) trains that variant with ppo-fine.yml's
+# hyperparameters (the second round, protocol Deviations) into ppo-<variant>-fine/.
 # Usage: bash scripts/train_policies.sh [variant ...]    (default: shared per-axis)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -12,10 +14,11 @@ variants=("$@")
 [ ${#variants[@]} -gt 0 ] || variants=(shared per-axis)
 STEPS="${STEPS:-12000}"
 lane() {
-  local variant="$1"
+  local variant="$1" action="$1" hp=()
+  if [[ "$variant" == *-fine ]]; then action="${variant%-fine}"; hp=(--hyperparams baselines/hyperparams/ppo-fine.yml); fi
   for seed in 0 1 2 3 4; do
     out="runs/v2/ppo-$variant/seed$seed"
-    nice -n 5 odv-ilc train --algo ppo --variant "$variant" --seed "$seed" --total-timesteps "$STEPS" \
+    nice -n 5 odv-ilc train --algo ppo --variant "$action" "${hp[@]}" --seed "$seed" --total-timesteps "$STEPS" \
       --eval-freq 2000 --eval-episodes 9 --checkpoint-freq 4000 --out "$out" --no-progress --resume
     dest="baselines/policies/ppo-$variant/seed$seed"
     rm -rf "$dest.tmp" && mkdir -p "$dest.tmp"

@@ -166,7 +166,8 @@ def test_the_shipped_benchmark_document_has_every_track_and_tuner():
         for tuner in ("pi-only", "paper", "constant", "oracle", "norm-optimal", "ppo-shared", "ppo-per-axis"):
             assert (track, tuner) in rows
     assert {r["seeds"] for r in document["rows"] if r["kind"] == "learned"} == {5}
-    assert len(document["comparisons"]) == 8 and all("p_holm" in c for c in document["comparisons"])
+    learned = {r["tuner"] for r in document["rows"] if r["kind"] == "learned"}
+    assert len(document["comparisons"]) == 4 * len(learned) and all("p_holm" in c for c in document["comparisons"])
 
 
 def test_train_cli_prints_only_json_on_stdout(tmp_path, capsys):

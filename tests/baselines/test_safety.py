@@ -150,12 +150,14 @@ def test_the_shipped_policies_are_in_the_safe_format_and_load():
     from baselines import selection
 
     runs = sorted(SHIPPED.glob("*/seed*"))
-    assert len(runs) == 10 and {r.parent.name for r in runs} == {"ppo-shared", "ppo-per-axis"}
+    variants = {r.parent.name for r in runs}
+    assert {"ppo-shared", "ppo-per-axis"} <= variants <= {"ppo-shared", "ppo-per-axis", "ppo-shared-fine"}
+    assert len(runs) == 5 * len(variants)
     assert not list(SHIPPED.rglob("*.zip")) and not list(SHIPPED.rglob("*.pkl"))
     for run in runs:
         tuner = tuners.PolicyTuner.load(run)
         assert tuner.name == "rl-ppo" and tuner.normalizer is not None
-        expected = selection.variant_env_kwargs(run.parent.name.removeprefix("ppo-"))
+        expected = selection.variant_env_kwargs(run.parent.name.removeprefix("ppo-").removesuffix("-fine"))
         assert tuner.env_kwargs == {k: v for k, v in expected.items() if k != "split"}
 
 
