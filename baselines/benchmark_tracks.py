@@ -71,8 +71,8 @@ class TrackBenchmarkConfig:
 
     @classmethod
     def quick(cls, **overrides: Any) -> "TrackBenchmarkConfig":
-        """Every track small: 4 scenarios, 2 seeds per variant, no oracle, no norm-optimal, 300 reps."""
-        return cls(**{"scenarios": 4, "max_seeds": 2, "oracle": False, "norm_optimal": False, "reps": 300,
+        """Every track small: 3 scenarios, 1 seed per variant, no oracle, no norm-optimal, 200 reps."""
+        return cls(**{"scenarios": 3, "max_seeds": 1, "oracle": False, "norm_optimal": False, "reps": 200,
                       **overrides})
 
 

@@ -6,7 +6,7 @@ A tuner's scores on one track form a matrix of shape (runs, scenarios): one run 
 * IQM and mean with stratified bootstrap 95 % intervals (``task_bootstrap=True``: scenarios are
   resampled, and seeds within each), ``REPS`` replications, seeded;
 * probability of improvement of X over Y (``rliable.metrics.probability_of_improvement`` on
-  1 - score: higher is better there), with its bootstrap interval;
+  1 - score: higher is better there), with a bootstrap interval over scenarios;
 
 and, written here: the paired test (Wilcoxon signed-rank on per-scenario differences, Holm over
 the tracks, a practical margin), CVaR(10 %) and the worst case.
@@ -74,17 +74,23 @@ def interval_estimates(matrices: dict[str, np.ndarray], reps: int = REPS) -> dic
 
 
 def probability_of_improvement(x: np.ndarray, y: np.ndarray, reps: int = REPS) -> dict[str, Any]:
-    """P(X's score < Y's) averaged over scenarios (lower score is better), with a 95 % interval."""
-    from rliable import library as rly
+    """P(X's score < Y's) averaged over scenarios (lower score is better), with a 95 % interval.
+
+    The point estimate is ``rliable.metrics.probability_of_improvement`` on 1 - score (per scenario
+    the Mann-Whitney statistic over the runs, ties counting half, then the mean over scenarios).
+    The interval is a percentile bootstrap over scenarios of the per-scenario statistics (rliable's
+    own interval for this pair of matrices resamples only the runs within each scenario, which gives
+    a point interval when a rule has one run)."""
     from rliable import metrics
 
-    pair = {"xy": [1.0 - np.asarray(x, dtype=float), 1.0 - np.asarray(y, dtype=float)]}
-    with warnings.catch_warnings(), seeded_global_numpy(BOOTSTRAP_SEED + 1):
-        warnings.simplefilter("ignore", FutureWarning)
-        points, intervals = rly.get_interval_estimates(
-            pair, lambda a, b: np.array([metrics.probability_of_improvement(a, b)]), task_bootstrap=True, reps=reps,
-            random_state=_rng(1))
-    return {"value": float(points["xy"][0]), "ci95": [float(intervals["xy"][0, 0]), float(intervals["xy"][1, 0])]}
+    a, b = 1.0 - np.asarray(x, dtype=float), 1.0 - np.asarray(y, dtype=float)
+    point = float(metrics.probability_of_improvement(a, b))
+    per_task = np.array([np.mean((a[:, None, j] > b[None, :, j]) + 0.5 * (a[:, None, j] == b[None, :, j]))
+                         for j in range(a.shape[1])])
+    rng = np.random.default_rng(BOOTSTRAP_SEED + 1)
+    means = per_task[rng.integers(0, per_task.size, (reps, per_task.size))].mean(axis=1)
+    return {"value": point, "ci95": [float(np.quantile(means, 0.025)), float(np.quantile(means, 0.975))],
+            "per_scenario_mean": float(per_task.mean())}
 
 
 def cvar(values: Sequence[float], share: float = 0.1) -> float:

@@ -138,3 +138,11 @@ def test_a_stale_rule_cache_warns_and_is_used_anyway(tmp_path):
     assert tuning.load_tuned(path, said.append)[1] is False and len(said) == 1
     with pytest.raises(FileNotFoundError, match="tune-rules"):
         tuning.load_tuned(tmp_path / "missing.json")
+
+
+def test_probability_of_improvement_matches_rliables_point_and_has_a_scenario_interval():
+    rng = np.random.default_rng(3)
+    x, y = rng.random((5, 12)), rng.random((1, 12))
+    p = stats.probability_of_improvement(x, y, reps=300)
+    assert p["value"] == pytest.approx(p["per_scenario_mean"])
+    assert p["ci95"][0] < p["value"] < p["ci95"][1]
