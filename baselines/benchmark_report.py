@@ -83,7 +83,7 @@ def analyse(raw: dict[str, Any]) -> dict[str, Any]:
                                     "iqm": stats.iqm(np.array([[e.final for e in eps if e.training_seed == s]])),
                                     "diverged_share": float(np.mean([e.diverged for e in eps if e.training_seed == s]))}
                                    for s in seeds]
-            for key in ("params", "validation_score", "on_bound", "tuned_on"):
+            for key in ("params", "validation_score", "on_bound", "tuned_on", "tuning"):
                 if key in r:
                     out[key] = r[key]
             rows.append(out)
@@ -102,6 +102,7 @@ def analyse(raw: dict[str, Any]) -> dict[str, Any]:
     document = {"protocol": "docs/benchmark/protocol.md", "rows": rows, "comparisons": comparisons,
                 "goals": goals(rows, primary, raw), "default_variant": raw["default_variant"],
                 "strongest_rule": raw["strongest_rule"], "rules_stale": raw["rules_stale"],
+                "training": raw.get("training", []),
                 "margin": stats.MARGIN, "config": raw["config"], "_episodes": episodes}
     return document
 
@@ -160,12 +161,20 @@ def markdown(document: dict[str, Any]) -> str:
                 lines.append(f"| {r['track']} | {r['tuner']} | {s['seed']} | {s['mean']:.3f} | {s['diverged_share']:.0%} |")
     tuned = [r for r in document["rows"] if r.get("params")]
     if tuned:
-        lines += ["", "| track | rule | tuned on | constants | validation score | on a search bound |",
-                  "|---|---|---|---|---:|---|"]
+        lines += ["", "| track | rule | tuned on | constants | validation score | on a search bound | train + validation "
+                      "episodes | wall time |", "|---|---|---|---|---:|---|---:|---:|"]
         for r in tuned:
             constants = ", ".join(f"{k} = {v:.3g}" for k, v in r["params"].items())
+            t = r.get("tuning") or {}
             lines.append(f"| {r['track']} | {r['tuner']} | {r['tuned_on']} | {constants} | {r['validation_score']:.4f} | "
-                         f"{', '.join(r['on_bound']) or '–'} |")
+                         f"{', '.join(r['on_bound']) or '–'} | {t.get('train_episodes')} + {t.get('validation_episodes')} | "
+                         f"{t.get('wall_time_s') or 0:.0f} s |")
+    if document.get("training"):
+        lines += ["", "| learned variant | run | steps | training wall time | chosen checkpoint (steps) | its validation score |",
+                  "|---|---|---:|---:|---:|---:|"]
+        for t in document["training"]:
+            lines.append(f"| {t['variant']} | {t['run']} | {t['steps']} | {t['wall_time_s'] or 0:.0f} s | "
+                         f"{t['chosen_checkpoint_steps']} | {t['validation_score'] or float('nan'):.4f} |")
     g = document["goals"]
     lines += ["", f"Goals: learned default beats the strongest rule (margin, Holm) on {g['beats_strongest_rule_on'] or 'no track'}"
                   f" ({'met' if g['two_tracks_met'] else 'not met'}: ≥ 2 needed); stress: "

@@ -94,6 +94,22 @@ def policy_runs(config: TrackBenchmarkConfig) -> dict[str, list[Path]]:
     return found
 
 
+def training_summary(runs: dict[str, list[Path]]) -> list[dict[str, Any]]:
+    """Per learned run: steps, training wall time and its chosen checkpoint's validation score."""
+    out = []
+    for variant, folders in runs.items():
+        for folder in folders:
+            summary = read_json(folder / "summary.json", "training summary") if (folder / "summary.json").exists() else {}
+            history = read_json(folder / "eval.json", "evaluation history") if (folder / "eval.json").exists() else []
+            best = min((h for h in history if isinstance(h, dict) and "validation_score" in h),
+                       key=lambda h: h["validation_score"], default=None)
+            out.append({"variant": variant, "run": folder.name, "steps": summary.get("num_timesteps"),
+                        "wall_time_s": summary.get("wall_time_s"),
+                        "chosen_checkpoint_steps": None if best is None else best["num_timesteps"],
+                        "validation_score": None if best is None else best["validation_score"]})
+    return out
+
+
 def default_variant(runs: dict[str, list[Path]]) -> dict[str, Any]:
     """The shipped default: the variant whose chosen checkpoints have the lower mean validation score."""
     scores = {}
@@ -239,12 +255,14 @@ def run_benchmark(config: TrackBenchmarkConfig, log: Callable[[str], Any] | None
         if job["kind"] in ("rule", "reference") and job["spec"][0] == "family":
             entry = tuning.tuned_for(tuned, job["track"], job["spec"][1])
             row.update(params=entry["params"], validation_score=entry["validation_score"],
+                       tuning={k: entry.get(k) for k in ("train_episodes", "validation_episodes", "wall_time_s")},
                        on_bound=tuning.on_bound(job["spec"][1], entry["x"]), tuned_on=entry["track"])
     strongest = {}
     for track in config.tracks:
         candidates = {f: tuning.tuned_for(tuned, track, f)["validation_score"] for f in TUNED}
         strongest[track] = min(candidates, key=candidates.get)
     return {"rows": list(rows.values()), "default_variant": default, "strongest_rule": strongest,
+            "training": training_summary(runs),
             "rules_stale": stale, "config": {"scenarios": config.scenarios, "seed": config.seed,
                                              "tracks": list(config.tracks), "max_seeds": config.max_seeds,
                                              "oracle": config.oracle, "split_override": config.split, "oracle_evaluations": config.oracle_evaluations,

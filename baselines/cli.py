@@ -197,8 +197,9 @@ def _benchmark_tracks(args: argparse.Namespace) -> int:
                                    "workers": args.workers,
                                    "tracks": args.tracks and tuple(args.tracks.split(","))}.items() if v is not None}
     overrides.update({"oracle": False} if args.no_oracle else {})
-    out = _prepare_out(args.out)
-    document = benchmark_report.run_and_write(make(**overrides), out, _log, _show_progress(args))
+    config = make(**overrides)
+    benchmark_tracks.policy_runs(config)  # missing policies: an error before anything is written
+    document = benchmark_report.run_and_write(config, _prepare_out(args.out), _log, _show_progress(args))
     _log(f"benchmark: wrote {args.out}/benchmark.json, .md, .csv, episodes.csv and {len(document['figures'])} figures")
     _emit(args, document, benchmark_report.markdown(document))
     return 0

@@ -181,8 +181,9 @@ def test_zpath_options_and_kwargs_choose_the_script_and_the_vehicle():
     assert env.reset(seed=0)[1]["scenario"] == "train-7"
     names = {gym.make(ZPATH, split="train").reset(seed=s)[1]["scenario"] for s in range(4)}
     assert len(names) == 4  # drawn from np_random
+    assert gym.make(ZPATH, split="validation", scenario=2).reset(seed=0)[1]["scenario"] == "validation-2"
     with pytest.raises(ValueError, match="split"):
-        gym.make(ZPATH, split="validation")
+        gym.make(ZPATH, split="valid")
 
 
 def test_rendering_rgb_array_and_human():
