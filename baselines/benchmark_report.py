@@ -183,6 +183,30 @@ def markdown(document: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def headline(document: dict[str, Any]) -> str:
+    """Per track: the learned default, the strongest rule, the paper's rule and the oracle, with the
+    paired verdict (docs/benchmark/headline.md; the README's table)."""
+    default = document["default_variant"]["variant"]
+    verdicts = {c["track"]: c for c in document["comparisons"] if c["default"]}
+    lines = ["| track | tuner | IQM [95 % CI] | mean [95 % CI] | P(better than strongest rule) | diverged | CVaR10 |",
+             "|---|---|---:|---:|---:|---:|---:|"]
+    for track in dict.fromkeys(r["track"] for r in document["rows"]):
+        rows = {r["tuner"]: r for r in document["rows"] if r["track"] == track}
+        order = [default, document["strongest_rule"][track], "paper", "oracle"]
+        for name in [n for n in order if n in rows]:
+            r = rows[name]
+            label = name + (" (learned default)" if name == default else " (strongest rule)"
+                            if r["strongest_rule"] else "")
+            lines.append(f"| {track} | {label} | {_ci(r['iqm'])} | {_ci(r['mean'])} | {_ci(r['prob_improvement'])} | "
+                         f"{r['diverged_share']:.0%} | {r['cvar10']:.3f} |")
+        c = verdicts.get(track)
+        if c:
+            lines.append(f"| {track} | **learned − strongest: {c['mean_difference']:+.4f} "
+                         f"[{c['ci95'][0]:+.4f}, {c['ci95'][1]:+.4f}], Holm p = {c['p_holm']:.3g}: {c['verdict']}** "
+                         "| | | | | |")
+    return "\n".join(lines) + "\n"
+
+
 def csv_text(document: dict[str, Any]) -> str:
     buffer = io.StringIO()
     w = csv.writer(buffer)
@@ -232,6 +256,7 @@ def write_outputs(document: dict[str, Any], out: Path) -> dict[str, Any]:
     write_json(out / "benchmark.json", document)
     write_text(out / "benchmark.md", markdown(document))
     write_text(out / "benchmark.csv", csv_text(document))
+    write_text(out / "headline.md", headline(document))
     return document
 
 
