@@ -128,6 +128,7 @@ def dominant_frequency(
     detrend: Literal["constant", "linear"] = "constant",
     pad_factor: int = 8,
     refine: bool = False,
+    single: bool = False,
 ) -> np.ndarray:
     """Frequency (rad/s) of the DFT magnitude peak of ``u_fb`` per axis, DC excluded.
 
@@ -146,7 +147,9 @@ def dominant_frequency(
     * ``refine=True`` places the peak between the bins by the parabola through the magnitudes of
       the highest bin and its two neighbours (the vertex, at most half a bin away): about as fine as
       4x padding for a fraction of the transform's cost (the trial-to-trial environments' choice,
-      with ``pad_factor=1``).
+      with ``pad_factor=2``).
+    * ``single=True`` runs the transform in single precision: half the cost, and ample for a peak's
+      position (not for the spectrum's small values).
     """
     dt = check_dt(dt)
     check_choice(detrend, "detrend", ("constant", "linear"))
@@ -156,7 +159,8 @@ def dominant_frequency(
     n = x.shape[0]
     if n < 3:
         raise ValueError(f"u_fb needs at least 3 samples for a spectral peak, got {n}")
-    rows = np.array(x.T, order="C")  # time along contiguous rows (a copy): the reductions below are 10x cheaper
+    # time along contiguous rows (a copy): the reductions below are 10x cheaper
+    rows = np.array(x.T, order="C", dtype=np.float32 if single else np.float64)
     if detrend == "constant":
         rows -= rows.mean(axis=1, keepdims=True)
     else:
@@ -176,7 +180,8 @@ def dominant_frequency(
             shift = np.where((curve < 0) & (k == best), 0.5 * (left - right) / curve, 0.0)
         position += np.clip(shift, -0.5, 0.5)
     peak = 2.0 * np.pi * (position * (1.0 / (nfft * dt)))  # the bins' frequencies as np.fft.rfftfreq gives them, rad/s
-    flat = np.sqrt(power[np.arange(power.shape[0]), best]) <= 1e-12 * (1.0 + np.abs(rows).max(axis=1)) * n
+    tol = 1e-12 * np.finfo(rows.dtype).eps / np.finfo(np.float64).eps  # rounding of the transform's precision
+    flat = np.sqrt(power[np.arange(power.shape[0]), best]) <= tol * (1.0 + np.abs(rows).max(axis=1)) * n
     peak = np.where(flat, np.nan, peak)
     return peak.reshape(shape[1:]) if len(shape) > 1 else peak.reshape(())
 

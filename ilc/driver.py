@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ._util import as_signal, check_dt, check_int, check_real, per_axis
-from .constraints import Bounds, Constrained, Projector, mask_feedback, project
+from .constraints import Bounds, Constrained, Projector
 from .laws import Law, lsi2_update
 from .metrics import LearningCurveMetrics, PassMetrics, learning_curve_metrics, pass_metrics
 from .schedules import Schedule, Settings
@@ -344,22 +344,24 @@ def _lsi2_group(learners: list[Learner], records: list[IterationRecord], setting
                 passes: int, edge: str, shape: tuple[int, ...], dt: float) -> list[np.ndarray]:
     """The masked, projected LSI² update of runs that share the filter and the signal's shape."""
     n, a = (shape[0], 1) if len(shape) == 1 else shape
-    u_ff = np.stack([r.u_ff for r in records]).reshape(-1, n, a)
-    u_fb = np.stack([r.u_fb for r in records]).reshape(-1, n, a)
+    B = len(records)
+    u_ff = np.stack([r.u_ff for r in records]).reshape(B, n, a)
+    u_fb = np.stack([r.u_fb for r in records]).reshape(B, n, a)
+    mask = np.ones((B, n), dtype=bool)
+    lower, upper = np.full((B, a), -np.inf), np.full((B, a), np.inf)
     for b, (learner, record) in enumerate(zip(learners, records)):
-        mask = learner._mask(record)
-        if mask is not None:
-            u_fb[b] = mask_feedback(u_fb[b], mask)
+        m = learner._mask(record)
+        if m is not None:
+            mask[b] = m
+        if learner.constraint is not None:
+            lower[b], upper[b] = learner.constraint.lower, learner.constraint.upper
 
     def per_run(name: str) -> np.ndarray:
         return np.stack([np.broadcast_to(getattr(s, name), (a,)) for s in settings])
 
-    new = lsi2_update(u_ff, u_fb, per_run("gamma"), per_run("t_l"), per_run("advance"), dt, filter, passes, edge)
-    results = []
-    for b, learner in enumerate(learners):
-        u = new[b].reshape(shape)
-        results.append(u if learner.constraint is None else project(u, learner.constraint))
-    return results
+    new = lsi2_update(u_ff, u_fb, per_run("gamma"), per_run("t_l"), per_run("advance"), dt, filter, passes, edge,
+                      mask=mask, lower=lower, upper=upper)
+    return [new[b].reshape(shape) for b in range(B)]
 
 
 def run(

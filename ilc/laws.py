@@ -95,9 +95,10 @@ class _AdvancedUpdate:
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _lsi2_stack(u_ff: np.ndarray, u_fb: np.ndarray, N: np.ndarray, gamma: np.ndarray, steps: np.ndarray,
-                passes: int, fitted: bool) -> np.ndarray:
-    """Eq. (1) with the filtfilt realisation on stacks: ``out[b, :, j] = u_ff[b, :, j] + γ[b, j] ·
-    advance(filtfilt_N[b, j]^passes(u_fb[b, :, j]), steps[b, j])`` for (B, n, a) stacks."""
+                passes: int, fitted: bool, mask: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Eq. (1) with the filtfilt realisation on stacks, learning masked and projected:
+    ``out[b, :, j] = clip(u_ff[b, :, j] + γ[b, j] · advance(filtfilt_N[b, j]^passes(mask[b] ⊙ u_fb[b, :, j]),
+    steps[b, j]), lower[b, j], upper[b, j])`` for (B, n, a) stacks (mask (B, n) bool; ±inf: no bound)."""
     B, n, a = u_fb.shape
     out = np.empty((B, n, a))
     longest = 1
@@ -109,38 +110,52 @@ def _lsi2_stack(u_ff: np.ndarray, u_fb: np.ndarray, N: np.ndarray, gamma: np.nda
     for b in range(B):
         for j in range(a):
             for k in range(n):
-                row[k] = u_fb[b, k, j]
+                row[k] = u_fb[b, k, j] if mask[b, k] else 0.0  # nothing learned from masked samples
             _boxcar_filtfilt_row(row, N[b, j], passes, fitted, ext, fwd, tmp, learned)
-            g, s = gamma[b, j], steps[b, j]
+            g, s, lo, hi = gamma[b, j], steps[b, j], lower[b, j], upper[b, j]
             for k in range(n):
-                out[b, k, j] = u_ff[b, k, j] + g * learned[min(k + s, n - 1)]  # advance: hold the last sample
+                v = u_ff[b, k, j] + g * learned[min(k + s, n - 1)]  # advance: hold the last sample
+                if v < lo:  # the projection onto the box (a NaN stays NaN, as with np.clip)
+                    v = lo
+                elif v > hi:
+                    v = hi
+                out[b, k, j] = v
     return out
 
 
 def lsi2_update(u_ff: np.ndarray, u_fb: np.ndarray, gamma: np.ndarray, t_l: np.ndarray, steps: np.ndarray,
-                dt: float, filter: str = "eq4", passes: int | None = None, edge: str = "odd") -> np.ndarray:
+                dt: float, filter: str = "eq4", passes: int | None = None, edge: str = "odd", *,
+                mask: np.ndarray | None = None, lower: np.ndarray | None = None,
+                upper: np.ndarray | None = None) -> np.ndarray:
     """The LSI² update, eq. (1)/(4), of a stack of B learning runs at once: the one home of its arithmetic.
 
     ``u_ff``, ``u_fb``: (B, n, a) float arrays (time on axis 1); ``gamma``, ``t_l`` [s], ``steps``
     (the phase advance in samples): (B, a). ``filter``, ``passes``, ``edge`` as in :class:`LSI2`
-    (reflecting edges: "odd" or "fitted"). Run b of the result is exactly what ``LSI2(...).update``
-    gives for run b alone (``LSI2.update`` is this with B = 1), so a batched learning step
-    reproduces single runs bit for bit. Checks nothing: :class:`LSI2` and ``ilc.Settings`` validate.
+    (reflecting edges: "odd" or "fitted"). Optionally constrained (``ilc.constraints``): ``mask``
+    (B, n) bool, True where the feedback is learned from (the rest enters the filter as 0), and the
+    box ``lower``/``upper`` (B, a) that every new sample is clipped to. Run b of the result is
+    exactly what ``LSI2(...).update`` (and ``ilc.Constrained`` around it) gives for run b alone
+    (``LSI2.update`` is this with B = 1), so a batched learning step reproduces single runs bit
+    for bit. Checks only that the filter fits in the signal (ValueError): :class:`LSI2` and
+    ``ilc.Settings`` validate the settings.
     """
     t_l = np.asarray(t_l, dtype=np.float64)
     if filter == "filtfilt":
         N = np.rint(2.0 * t_l / dt).astype(np.int64) + 1  # boxcar_length, vectorised
     else:  # eq. (4) is one forward-backward pass of the length-2M+1 boxcar
         N = 2 * np.rint(t_l / dt).astype(np.int64) + 1
-    n = np.shape(u_fb)[1]
+    B, n = np.shape(u_fb)[:2]
     if N.size and N.max() > n:  # a reflecting edge supplies at most n - 1 samples
         what = "boxcar length N" if filter == "filtfilt" else "lsi2 kernel 2M+1"
         raise ValueError(f"t_l={float(t_l.flat[int(np.argmax(N))]):g} s gives a {what} of {int(N.max())} "
                          f"samples, more than the signal's n={n}: use a smaller T_L")
     passes = default_passes(filter) if passes is None else passes
+    a = N.shape[1]
     return _lsi2_stack(np.asarray(u_ff, dtype=np.float64), np.asarray(u_fb, dtype=np.float64), N,
                        np.asarray(gamma, dtype=np.float64), np.asarray(steps, dtype=np.int64), passes,
-                       edge == "fitted")
+                       edge == "fitted", np.ones((B, n), dtype=np.bool_) if mask is None else mask,
+                       np.full((B, a), -np.inf) if lower is None else np.asarray(lower, dtype=np.float64),
+                       np.full((B, a), np.inf) if upper is None else np.asarray(upper, dtype=np.float64))
 
 
 _GAMMA = dict(low=0.0)

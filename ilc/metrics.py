@@ -84,8 +84,16 @@ def pass_metrics(error: ArrayLike) -> PassMetrics:
 
     An exploding pass gives inf (or NaN) quietly: that is a divergence for the caller to see, not a
     warning to print."""
+    e = as_signal(error, "error")
     with np.errstate(over="ignore", invalid="ignore"):
-        return PassMetrics(sigma=sigma(error), rms=rms(error), max_abs=max_abs(error))
+        if e.ndim != 2 or e.shape[0] == 0:
+            return PassMetrics(sigma=sigma(e), rms=rms(e), max_abs=max_abs(e))
+        # the three from one contiguous transpose (after every trial: the per-call cost matters)
+        rows = np.ascontiguousarray(e.T)
+        mean = rows.mean(axis=1)
+        d = rows - mean[:, None]
+        return PassMetrics(sigma=np.sqrt((d * d).mean(axis=1)), rms=np.sqrt((rows * rows).mean(axis=1)),
+                           max_abs=np.abs(rows).max(axis=1))
 
 
 def _curve(curve: ArrayLike) -> np.ndarray:

@@ -170,7 +170,14 @@ def wheel_loops_per_period(config: SimConfig, dt: float) -> int:
 
 
 def pack_params(config: SimConfig, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Flatten a `SimConfig` into the kernel's parameter vector and wheel-position array."""
+    """Flatten a `SimConfig` into the kernel's parameter vector and wheel-position array (new arrays)."""
+    p, wheel_pos = _packed(config, float(dt))
+    return p.copy(), wheel_pos.copy()
+
+
+@functools.lru_cache(maxsize=256)
+def _packed(config: SimConfig, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    # a trial packs its config for every pass: once per (config, dt) is enough (configs are frozen)
     v, w, o = config.vehicle, config.wheels, config.outer
     n = v.n_wheels
     p = np.zeros(N_PARAMS + 3 * n)

@@ -9,6 +9,7 @@ numbers whatever the interface.
 
 from __future__ import annotations
 
+import functools
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import NamedTuple, Protocol, Sequence
@@ -244,6 +245,12 @@ def simulate_pass(trajectory: TrajectoryLike, u_ff: np.ndarray | None = None, co
     return stepper.result()
 
 
+@functools.lru_cache(maxsize=4)
+def _noise_pool(threads: int) -> ThreadPoolExecutor:
+    """A lasting pool for the noise draws (one made per batch cost more than a draw)."""
+    return ThreadPoolExecutor(max_workers=threads, thread_name_prefix="odv-noise")
+
+
 def simulate_batch(trajectory: TrajectoryLike | Sequence[TrajectoryLike],
                    u_ff: np.ndarray | Sequence[np.ndarray] | None = None,
                    configs: SimConfig | Sequence[SimConfig] | None = None,
@@ -283,24 +290,26 @@ def simulate_batch(trajectory: TrajectoryLike | Sequence[TrajectoryLike],
         u[i, :m] = _check_inputs(tr, None if u_ff is None else u_ff[i])
         reference[i, :m] = tr.pose
         reference_velocity[i, :m] = tr.velocity
-    packed: dict[tuple[int, float], tuple[np.ndarray, np.ndarray]] = {}  # a config repeated is packed once
-    for c, dt in zip(configs, dts):
-        packed.setdefault((id(c), dt), kernel.pack_params(c, dt))
-    keys = [(id(c), dt) for c, dt in zip(configs, dts)]
-    if len({packed[k][1].shape for k in keys}) > 1:
+    packed = [kernel.pack_params(c, dt) for c, dt in zip(configs, dts)]
+    if len({w.shape for _, w in packed}) > 1:
         raise ValueError("all configs in a batch must have the same number of wheels")
-    params = np.stack([packed[k][0] for k in keys])
-    wheel_pos = np.stack([packed[k][1] for k in keys])
+    params = np.stack([p for p, _ in packed])
+    wheel_pos = np.stack([w for _, w in packed])
     # Drawing the noise is a tenth of a pass; numpy's generators release the GIL, so draw on all cores.
     noise = np.zeros((b, periods, 3))
-    with ThreadPoolExecutor(max_workers=numba.get_num_threads()) as pool:
-        list(pool.map(lambda i: _noise(configs[i], int(lengths[i]), dts[i], seeds[i], noise[i, :lengths[i]]),
-                      range(b)))
+    threads = numba.get_num_threads()
+    draws = [lambda i=i: _noise(configs[i], int(lengths[i]), dts[i], seeds[i], noise[i, :lengths[i]]) for i in range(b)]
+    if threads > 1 and b > 1:
+        list(_noise_pool(threads).map(lambda draw: draw(), draws))
+    else:
+        for draw in draws:
+            draw()
     starts = [_initial_state(reference[i, 0], wheel_pos.shape[1]) for i in range(b)]
     body, wheel, pi_integral = (np.ascontiguousarray(np.stack([s[j] for s in starts])) for j in range(3))
-    outs = {name: np.zeros((b, periods, 3)) for name in ("true_pose", "pose", "error", "u_fb", "command")}
-    outs.update({name: np.zeros((b, periods, wheel_pos.shape[1])) for name in ("wheel_angle", "wheel_speed")})
-    outs["saturation"] = np.zeros((b, periods), dtype=np.uint8)
+    # every row the kernel runs is written before it is read; the padding of shorter paths is never read
+    outs = {name: np.empty((b, periods, 3)) for name in ("true_pose", "pose", "error", "u_fb", "command")}
+    outs.update({name: np.empty((b, periods, wheel_pos.shape[1])) for name in ("wheel_angle", "wheel_speed")})
+    outs["saturation"] = np.empty((b, periods), dtype=np.uint8)
     kernel.advance_batch(lengths, reference, reference_velocity, u, noise, params, wheel_pos, body, wheel,
                          pi_integral, outs["true_pose"], outs["pose"], outs["error"], outs["u_fb"], outs["command"],
                          outs["wheel_angle"], outs["wheel_speed"], outs["saturation"])

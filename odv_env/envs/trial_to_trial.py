@@ -237,8 +237,8 @@ class TrialToTrialCore:
         lo, hi = self.gamma_range
         gamma = lo + u["gamma"] * (hi - lo)
         q = self._q_lo + np.rint(u["t_l"] * self._q_count)
-        if self.filter == "filtfilt":  # q = N - 1 samples of the boxcar
-            t_l = np.array([ilc.boxcar_t_l(int(n_minus_1) + 1, self.dt) for n_minus_1 in q])
+        if self.filter == "filtfilt":  # q = N - 1 samples of the boxcar: T_L = (N - 1) dt / 2 (ilc.boxcar_t_l)
+            t_l = q * self.dt / 2.0
         else:  # q = M
             t_l = q * self.dt
         if self.learn_advance:
@@ -320,12 +320,13 @@ class TrialToTrialCore:
         return np.clip(sigma, _SIGMA_FLOOR, np.exp(self._log_sigma_max))
 
     def _set_features(self, record: ilc.IterationRecord | None, features: np.ndarray | None) -> None:
-        """The observation's spectral entries from ``record`` (``features``: precomputed by
-        :func:`spectral_features`); a pass with non-finite signals keeps the last values."""
+        """The observation's spectral entries [dominant frequency (a), high-frequency share (a)] from
+        ``record`` (``features``: those precomputed by :func:`spectral_features`); a pass with
+        non-finite signals keeps the last values."""
         if record is None or not (np.all(np.isfinite(record.u_fb)) and np.all(np.isfinite(record.u_ff))):
             return
         if features is None:
-            features = spectral_features(record.u_fb[None], record.u_ff[None], self.dt, self.high_frequency_hz)[0]
+            features = np.concatenate(spectral_features(record.u_fb, record.u_ff, self.dt, self.high_frequency_hz))
         self._features[:] = features
 
     def _observation(self, sigma: np.ndarray, previous: np.ndarray) -> np.ndarray:
@@ -340,28 +341,30 @@ class TrialToTrialCore:
                 "diverged": diverged, "reason": reason, **self._episode_info}
 
 
-def spectral_features(u_fb: np.ndarray, u_ff: np.ndarray, dt: float, high_frequency_hz: float) -> np.ndarray:
-    """The observation's spectral entries of B passes at once: (B, 2a) rows of [dominant frequency of
-    u_fb (a) rad/s, high-frequency share of u_ff (a)] for (B, n, a) stacks of finite signals.
+def spectral_features(u_fb: np.ndarray, u_ff: np.ndarray, dt: float,
+                      high_frequency_hz: float) -> tuple[np.ndarray, np.ndarray]:
+    """The observation's spectral entries of any number of signals at once: for (n, m) columns of
+    u_fb and of u_ff (a pass's axes, or several passes' side by side), the dominant frequency of
+    each u_fb column [rad/s] and the high-frequency share of each u_ff column, both (m,).
 
     The dominant frequency is ``ilc.dominant_frequency`` (DC excluded; 0 for a flat signal, and for
     a pass shorter than 3 samples); the share is u_ff's energy above ``high_frequency_hz`` over all
-    (0 when u_ff = 0). Every row is computed on its own, so a batch gives each pass's single values.
+    (0 when u_ff = 0). Every column is computed on its own (a non-finite one spoils only itself), so
+    a batch gives each pass what it gives alone.
     """
-    B, n, a = u_fb.shape
-    out = np.zeros((B, 2 * a))
+    n, m = u_fb.shape
+    omega = np.zeros(m)
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # huge but finite: clipped later
         if n >= 3:
-            columns = u_fb.transpose(1, 0, 2).reshape(n, B * a)
-            omega = ilc.dominant_frequency(columns, dt, pad_factor=_DFT_PAD, refine=True).reshape(B, a)
-            out[:, :a] = np.where(np.isfinite(omega), omega, 0.0)
+            peak = ilc.dominant_frequency(u_fb, dt, pad_factor=_DFT_PAD, refine=True, single=True)
+            omega = np.where(np.isfinite(peak), peak, 0.0)
         nfft = scipy.fft.next_fast_len(n, real=True)  # zero-padding: the share barely moves, the FFT is 10x faster
-        spectrum = scipy.fft.rfft(np.ascontiguousarray(u_ff.transpose(0, 2, 1)), n=nfft, axis=2)  # rows: cheap sums
+        # rows (cheap sums), in single precision: half the cost, and the share is an observation (float32)
+        spectrum = scipy.fft.rfft(np.array(u_ff.T, order="C", dtype=np.float32), n=nfft, axis=1)
         power = spectrum.real**2 + spectrum.imag**2
-        total = power.sum(axis=2)
-        share = np.where(total > 0, power[:, :, _above(nfft, dt, high_frequency_hz)].sum(axis=2) / total, 0.0)
-        out[:, a:] = np.where(np.isfinite(share), share, 0.0)
-    return out
+        total = power.sum(axis=1)
+        share = np.where(total > 0, power[:, _above(nfft, dt, high_frequency_hz)].sum(axis=1) / total, 0.0)
+    return omega, np.where(np.isfinite(share), share, 0.0)
 
 
 @functools.lru_cache(maxsize=16)

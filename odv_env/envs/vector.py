@@ -84,7 +84,7 @@ class ZPathILCVectorEnv(SyncVectorEnv):
                 raise TypeError(f"ZPathILCVectorEnv needs unwrapped ZPathILCEnv sub-environments, got {env!r}")
         self.num_threads = int(num_threads or numba.config.NUMBA_NUM_THREADS)  # at most numba's, when used
 
-    def _run(self, runs: list[tuple[int, np.ndarray]]) -> tuple[list[tuple[np.ndarray, ...]], list[np.ndarray | None]]:
+    def _run(self, runs: list[tuple[int, np.ndarray]]) -> tuple[list[tuple[np.ndarray, ...]], list[np.ndarray]]:
         """The passes of ``runs`` ((sub-env, u_ff) pairs) in one kernel call, and their spectral features."""
         if not runs:
             return [], []
@@ -170,19 +170,19 @@ def _valid(env: Any, action: Any) -> bool:
 
 
 def _features(u_ffs: list[np.ndarray], u_fbs: list[np.ndarray], dt: float,
-              high_frequency_hz: float) -> list[np.ndarray | None]:
-    """``spectral_features`` of many passes, one call per signal shape; None for a non-finite pass
-    (its sub-environment keeps its last values)."""
-    out: list[np.ndarray | None] = [None] * len(u_ffs)
-    groups: dict[tuple[int, ...], list[int]] = {}
-    for j, (u_ff, u_fb) in enumerate(zip(u_ffs, u_fbs)):
-        if np.all(np.isfinite(u_fb)) and np.all(np.isfinite(u_ff)):
-            groups.setdefault(u_fb.shape, []).append(j)
+              high_frequency_hz: float) -> list[np.ndarray]:
+    """``spectral_features`` of many passes (n_i, a), one call per pass length: each pass's
+    [dominant frequency (a), share (a)], as it gives alone (a non-finite pass's are ignored later)."""
+    out: list[np.ndarray] = [np.empty(0)] * len(u_ffs)
+    groups: dict[int, list[int]] = {}
+    for j, u_fb in enumerate(u_fbs):
+        groups.setdefault(u_fb.shape[0], []).append(j)
     for members in groups.values():
-        rows = spectral_features(np.stack([u_fbs[j] for j in members]), np.stack([u_ffs[j] for j in members]), dt,
-                                 high_frequency_hz)
-        for j, row in zip(members, rows):
-            out[j] = row
+        omega, share = spectral_features(np.concatenate([u_fbs[j] for j in members], axis=1),
+                                         np.concatenate([u_ffs[j] for j in members], axis=1), dt, high_frequency_hz)
+        a = u_fbs[members[0]].shape[1]
+        for k, j in enumerate(members):
+            out[j] = np.concatenate([omega[k * a:(k + 1) * a], share[k * a:(k + 1) * a]])
     return out
 
 

@@ -293,8 +293,10 @@ def _scipy_boxcar_filtfilt(u: np.ndarray, N: int, passes: int) -> np.ndarray:
 def test_boxcar_filtfilt_equals_scipy_filtfilt_for_every_length(n, data, passes, scale, offset, seed) -> None:
     N = data.draw(st.integers(1, n))
     u = offset + scale * np.random.default_rng(seed).standard_normal((n, 2))
+    # 1e-12 for signals of unit size; rounding of both methods scales with the signal (for |u| ~ 30,
+    # cumulative sums over a few hundred samples differ from scipy's by ~1e-12 absolute, ~1e-14 relative)
     np.testing.assert_allclose(boxcar_filtfilt(u, N, passes=passes), _scipy_boxcar_filtfilt(u, N, passes),
-                               rtol=0, atol=1e-12)
+                               rtol=0, atol=1e-12 * max(1.0, float(np.abs(u).max())))
 
 
 def _noise_gains(N: int, passes: int, advance_steps: int, edge: str, n: int = 800) -> np.ndarray:
