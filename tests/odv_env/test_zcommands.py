@@ -377,15 +377,23 @@ def test_random_scripts_are_continuous_and_end_where_they_say(commands):
 # --------------------------------------------------------------------------- fuzzing
 
 def must_parse_or_raise(text: str) -> None:
+    """Parse ``text`` and sample it; every error must name a line and column inside the text."""
+    lines = text.removeprefix("\ufeff").split("\n")
     try:
         commands = parse(text)
     except ZCommandError as error:
-        assert error.line >= 1 and error.column >= 1 and str(error).startswith("line ")
+        assert 1 <= error.line <= len(lines) and 1 <= error.column <= len(lines[error.line - 1]) + 1
+        assert str(error).startswith(f"line {error.line}, column {error.column}: ")
         return
     try:
         trajectory(commands, max_steps=10_000)
-    except ZCommandError:
-        pass
+    except ZCommandError as error:
+        if not commands:  # an empty script: no command to point at
+            assert error.line is None and error.column is None
+            return
+        # The trajectory's errors point at the command that fails: where it starts in the script.
+        assert (error.line, error.column) in {(c.source.line, c.source.column) for c in commands}
+        assert str(error).startswith(f"line {error.line}, column {error.column}: ")
 
 
 @settings(max_examples=300, suppress_health_check=[HealthCheck.too_slow])
