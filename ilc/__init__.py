@@ -14,8 +14,9 @@ Modules:
                ratio (``estimate_G_c``) or a causal FIR model (``identify_impulse_response``).
     constraints  constrained learning: ``Bounds`` (or any projector) and ``Constrained(law, ...)``,
                whose update stays feasible and may skip masked (saturated) samples.
-    schedules  ``Settings`` and the ``Schedule`` rules: ``ConstantRule``, ``PaperRule``,
-               ``AdaptiveRule``, ``DesignRule``.
+    settings   ``Settings``: one update's (γ, T_L, advance, filter, passes, edge), per axis.
+    history    ``IterationRecord`` (one trial) and ``History`` (a run's records).
+    schedules  the ``Schedule`` rules: ``ConstantRule``, ``PaperRule``, ``AdaptiveRule``, ``DesignRule``.
     driver     the one learning step ``Learner.step(history, trial, settings)`` (law, constraint,
                mask, ``Divergence`` rule) and ``run(trial, schedule, iterations, ...) -> History``.
     metrics    σ / RMS / max|e| per pass; AUC, iterations-to-half, divergence per learning curve:
@@ -44,7 +45,7 @@ from .design import (
     t_l_from_bandwidth,
 )
 from .constraints import Bounds, Constrained
-from .driver import Divergence, History, IterationRecord, Learner, TrialFunction, run
+from .driver import Divergence, Learner, TrialFunction, run
 from .filters import (
     H,
     H_single,
@@ -74,7 +75,9 @@ from .metrics import (
     rms,
     sigma,
 )
-from .schedules import AdaptiveRule, ConstantRule, DesignRule, PaperRule, Schedule, Settings
+from .history import History, IterationRecord
+from .schedules import AdaptiveRule, ConstantRule, DesignRule, PaperRule, Schedule
+from .settings import Settings
 
 __all__ = [
     # filters

@@ -1,7 +1,7 @@
 """Eq. (10)-(11) on a linear loop: the simulated ILC's frequency components follow the predicted
 per-frequency contraction [1 - γ H G_c(jω)]^i.
 
-Set-up: plant G(s) = 1/(s(τs+1)), ZOH at dt = 0.01 s, under a discrete PI (see ilc_linear_loop.py);
+Set-up: plant G(s) = 1/(s(τs+1)), ZOH at dt = 0.01 s, under a discrete PI (see tests/conftest.py);
 2^14 samples (164 s). The signals are Hann-windowed cosines placed on DFT bins, so they start and
 end at rest (the loop's start-up and cut-off transients are tiny) and each cosine occupies three
 bins whose response is, up to those transients, the circulant one. The prediction uses the exact
@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from ilc_linear_loop import LinearLoop
 
 import ilc
 from ilc.filters import H, lsi2_response
@@ -31,16 +30,16 @@ def windowed_cosines(seed: int) -> np.ndarray:
     return np.hanning(N) * np.cos(np.outer(T, OMEGA) + phases).sum(axis=1)
 
 
-def predicted_factor(loop: LinearLoop, gamma: float, M: int, advance: int) -> np.ndarray:
+def predicted_factor(loop, gamma: float, M: int, advance: int) -> np.ndarray:
     """1 - γ L(ω) G_c with L the discrete LSI² response times the advance's e^{jω a dt} (eq. (10))."""
     L = lsi2_response(OMEGA, M, DT) * np.exp(1j * OMEGA * advance * DT)
     return 1 - gamma * L * loop.G_c(OMEGA)
 
 
 @pytest.mark.parametrize("gamma, M, advance", [(0.5, 30, 0), (0.5, 30, 10), (1.0, 15, 40)])
-def test_contraction_per_frequency_matches_eq10(gamma: float, M: int, advance: int) -> None:
+def test_contraction_per_frequency_matches_eq10(linear_loop, gamma: float, M: int, advance: int) -> None:
     """y_d = 0 and u_ff⁰ ≠ 0: eq. (10) gives U_ffⁱ = [1 - γHG_c]ⁱ U_ff⁰ at every ω."""
-    loop = LinearLoop()
+    loop = linear_loop
     u0 = windowed_cosines(seed=M + advance)
     history = ilc.run(
         lambda u: loop(u, np.zeros(N)), ilc.ConstantRule(gamma, M * DT, advance), 6, u_ff0=u0, dt=DT
@@ -54,9 +53,9 @@ def test_contraction_per_frequency_matches_eq10(gamma: float, M: int, advance: i
     np.testing.assert_allclose(np.abs(U[1] / U[0]), np.abs(rho_cont), atol=0.01)  # measured <= 0.004
 
 
-def test_eq11_feedforward_approaches_the_plant_inverse() -> None:
+def test_eq11_feedforward_approaches_the_plant_inverse(linear_loop) -> None:
     """u_ff⁰ = 0 and y_d ≠ 0: eq. (11) gives U_ffⁱ = {1 - [1 - γHG_c]ⁱ} Y_d/G, → Y_d/G (eq. (5))."""
-    loop = LinearLoop()
+    loop = linear_loop
     gamma, M = 0.5, 20
     y_d = windowed_cosines(seed=3)
     history = ilc.run(lambda u: loop(u, y_d), ilc.ConstantRule(gamma, M * DT), 8, shape=N, dt=DT)

@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import pytest
-from ilc_linear_loop import LinearLoop
 
 from ilc.design import (
     DEFAULT_MARGIN,
@@ -102,11 +101,10 @@ def test_dominant_frequency_ignores_dc_and_finds_the_peak() -> None:
     assert abs(w_off - 0.5) < 0.02 < 2 * np.pi / 30 / 2
 
 
-def z_like_trials(noise: float = 0.0, seed: int = 0):
+def z_like_trials(loop, noise: float = 0.0, seed: int = 0):
     """Two 30 s trials on the linear loop with a Z-path-like (piecewise ramp) reference."""
-    loop = LinearLoop()
     t = np.arange(3001) * DT
-    y_d = np.cumsum(np.where(t < 10, 1.0, np.where(t < 20, -1.0, 1.0))) * DT
+    y_d = loop.z_like_reference(t)
     rng = np.random.default_rng(seed)
     _, fb0 = loop(np.zeros_like(t), y_d)
     ff1 = LSI2(0.5, 0.3, advance=40).update(np.zeros_like(t), fb0, DT)
@@ -116,8 +114,8 @@ def z_like_trials(noise: float = 0.0, seed: int = 0):
     return loop, np.zeros_like(t), fb0, ff1, fb1
 
 
-def test_estimate_G_c_from_two_trials_on_a_linear_loop() -> None:
-    loop, ff0, fb0, ff1, fb1 = z_like_trials(noise=0.002)
+def test_estimate_G_c_from_two_trials_on_a_linear_loop(linear_loop) -> None:
+    loop, ff0, fb0, ff1, fb1 = z_like_trials(linear_loop, noise=0.002)
     est = estimate_G_c(ff0, fb0, ff1, fb1, DT)
     assert est.value.shape == (1501, 1) and est.omega[1] == pytest.approx(2 * np.pi / 30.01)
     w = np.array([0.3, 0.6, 1.0, 2.0, 3.0, 5.0])
@@ -130,8 +128,8 @@ def test_estimate_G_c_from_two_trials_on_a_linear_loop() -> None:
     np.testing.assert_allclose(est2.at(1.0)[0], est2.at(1.0)[1], rtol=1e-9)
 
 
-def test_estimate_G_c_masks_unexcited_bins() -> None:
-    loop = LinearLoop()
+def test_estimate_G_c_masks_unexcited_bins(linear_loop) -> None:
+    loop = linear_loop
     t = np.arange(4096) * DT
     window = np.hanning(t.size)
     ff1 = window * np.sin(2.0 * t)  # excites only around 2 rad/s

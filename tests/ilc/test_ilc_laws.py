@@ -128,12 +128,9 @@ def test_update_time_validation() -> None:
 # ---------------------------------------------------------------------------------------------
 # norm-optimal ILC on an identified lifted model
 # ---------------------------------------------------------------------------------------------
-def _z_like_pair(noise: float = 0.001):
-    from ilc_linear_loop import LinearLoop
-
-    loop = LinearLoop()
+def _z_like_pair(loop, noise: float = 0.001):
     t = np.arange(3001) * DT
-    y_d = np.cumsum(np.where(t < 10, 1.0, np.where(t < 20, -1.0, 1.0))) * DT
+    y_d = loop.z_like_reference(t)
     rng = np.random.default_rng(5)
     _, fb0 = loop(np.zeros_like(t), y_d)
     fb0 = fb0 + noise * rng.normal(size=t.size)
@@ -143,10 +140,10 @@ def _z_like_pair(noise: float = 0.001):
     return loop, y_d, np.zeros_like(t), fb0, ff1, fb1
 
 
-def test_identified_impulse_response_matches_G_c() -> None:
+def test_identified_impulse_response_matches_G_c(linear_loop) -> None:
     from ilc.design import identify_impulse_response
 
-    loop, _, ff0, fb0, ff1, fb1 = _z_like_pair()
+    loop, _, ff0, fb0, ff1, fb1 = _z_like_pair(linear_loop)
     model = identify_impulse_response(ff0, fb0, ff1, fb1, DT, length=8.0)
     w = np.array([0.3, 1.0, 2.0, 3.0, 5.0])
     # an 8 s FIR covers this loop's settling (slowest pole 0.72 rad/s): measured ≤ 1.1 % error
@@ -160,12 +157,12 @@ def test_identified_impulse_response_matches_G_c() -> None:
         identify_impulse_response(ff0, fb0, ff1, fb1, DT, length=100.0)
 
 
-def test_norm_optimal_learns_fast_and_monotonically_on_the_identified_model() -> None:
+def test_norm_optimal_learns_fast_and_monotonically_on_the_identified_model(linear_loop) -> None:
     import ilc
     from ilc.design import identify_impulse_response
     from ilc.laws import NormOptimal
 
-    loop, y_d, ff0, fb0, ff1, fb1 = _z_like_pair()
+    loop, y_d, ff0, fb0, ff1, fb1 = _z_like_pair(linear_loop)
     model = identify_impulse_response(ff0, fb0, ff1, fb1, DT, length=8.0)
     law = NormOptimal(model, weight=1e-2)
     h = ilc.run(lambda u: loop(u, y_d), ilc.ConstantRule(0.0, 0.0), 3, shape=3001, law=lambda s: law)

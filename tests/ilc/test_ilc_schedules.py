@@ -7,7 +7,6 @@ import math
 
 import numpy as np
 import pytest
-from ilc_linear_loop import LinearLoop
 
 from ilc.design import DEFAULT_MARGIN, dominant_frequency, gamma_optimal, lsi2_bandwidth_root
 from ilc.driver import IterationRecord
@@ -132,9 +131,9 @@ def test_adaptive_rule_clips_t_l_and_validates() -> None:
         AdaptiveRule(margin=0.9)
 
 
-def test_design_rule_t_l_from_first_feedback_and_gamma_from_estimated_G_c() -> None:
-    loop = LinearLoop()
-    y_d = np.cumsum(np.where(T < 10, 1.0, np.where(T < 20, -1.0, 1.0))) * DT
+def test_design_rule_t_l_from_first_feedback_and_gamma_from_estimated_G_c(linear_loop) -> None:
+    loop = linear_loop
+    y_d = loop.z_like_reference(T)
     rule = DesignRule()
     e0, fb0 = loop(np.zeros_like(T), y_d)
     h = [IterationRecord.from_trial(0, None, np.zeros_like(T), fb0, e0, DT)]

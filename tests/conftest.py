@@ -1,9 +1,11 @@
-"""A linear test loop for the ILC tests: plant G(s) = 1/(s(τs+1)) (an integrator with a unity-gain
-lag, what the paper's outer loop sees), zero-order-hold discretised, under a discrete PI controller.
+"""Shared test helpers.
 
-``loop(u_ff, y_d) -> (error, u_fb)`` simulates one trial from rest with ``scipy.signal.lfilter``;
-``loop.G_c(omega)`` is the exact closed-loop response C G/(1 + C G) at e^{jω dt} of the same discrete
-loop, so the ILC theory (eq. (6)-(11)) can be checked against simulation without model mismatch.
+``linear_loop`` (fixture) is a linear test loop for the ILC tests: plant G(s) = 1/(s(τs+1)) (an
+integrator with a unity-gain lag, what the paper's outer loop sees), zero-order-hold discretised,
+under a discrete PI controller. ``loop(u_ff, y_d) -> (error, u_fb)`` simulates one trial from rest
+with ``scipy.signal.lfilter``; ``loop.G_c(omega)`` is the exact closed-loop response C G/(1 + C G) at
+e^{jω dt} of the same discrete loop, so the ILC theory (eq. (6)-(11)) can be checked against
+simulation without model mismatch.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import pytest
 import scipy.signal
 
 
@@ -24,6 +27,8 @@ def _padd(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 @dataclass
 class LinearLoop:
+    """``loop(u_ff, y_d) -> (error, u_fb)``: one trial from rest; ``G_c``/``G`` its exact responses."""
+
     dt: float = 0.01
     tau: float = 0.2
     kp: float = 2.0
@@ -59,3 +64,14 @@ class LinearLoop:
         e = y_d - y
         u_fb = scipy.signal.lfilter(self.b_c, self.a_c, e, axis=0)
         return e, u_fb
+
+    @staticmethod
+    def z_like_reference(t: np.ndarray) -> np.ndarray:
+        """A Z-path-like reference on time ``t`` [s]: ramps of slope +1, -1, +1 over 0-10, 10-20, 20+ s."""
+        return np.cumsum(np.where(t < 10, 1.0, np.where(t < 20, -1.0, 1.0))) * (t[1] - t[0])
+
+
+@pytest.fixture
+def linear_loop() -> LinearLoop:
+    """A fresh :class:`LinearLoop` with the default plant and PI."""
+    return LinearLoop()
