@@ -102,10 +102,9 @@ def cmd_sensitivity(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    import os
+    from .threads import pin_threads
 
-    for variable in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(variable, "1")  # before numpy loads: the envs are the parallelism
+    pin_threads(numba=False)  # before numpy loads: the envs are the parallelism
     from .train import TrainConfig, read_run_config, resume_config, train
 
     given = {field: getattr(args, option) for option, field in TRAIN_SETTINGS.items()}

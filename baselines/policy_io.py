@@ -14,7 +14,8 @@ so a crafted model folder runs whatever its author wrote. Here a policy is a fol
                        var, count; clip_obs, clip_reward, gamma, epsilon, norm_obs,
                        norm_reward), when the policy was trained with one
 
-and a training state (a checkpoint that `baselines.train` resumes from) adds
+and a training state (a checkpoint that `baselines.train` resumes from, written and read by
+`baselines.training_state`) adds
 
   training.json        step count, update and episode counters
   training.pt          the optimisers' state_dicts and the algorithm's other tensors (SAC's
@@ -38,19 +39,24 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .io import atomic_path, dumps, read_json, write_json
+from .io import atomic_path, dumps, read_json
+from .normalizer_io import NORMALIZER_FORMAT, VERSION, frozen_normalizer, normalizer_state
+from .normalizer_io import wrap_with_normalizer as wrap_with_normalizer  # re-exported: train resumes with it
 
-POLICY_FORMAT, TRAINING_FORMAT, NORMALIZER_FORMAT = "odv-ilc-policy", "odv-ilc-training-state", "odv-ilc-vecnormalize"
-VERSION = 1
+POLICY_FORMAT, TRAINING_FORMAT = "odv-ilc-policy", "odv-ilc-training-state"
 POLICY_JSON, POLICY_WEIGHTS, NORMALIZER_JSON = "policy.json", "policy.pt", "vecnormalize.json"
 TRAINING_JSON, TRAINING_WEIGHTS, REPLAY_BUFFER = "training.json", "training.pt", "replay_buffer.npz"
 SB3_MODEL, SB3_NORMALIZER = "model.zip", "vecnormalize.pkl"
 """stable-baselines3's own files (pickle-based): loaded only when trusted."""
 CLASS_MODULES = ("torch.nn.", "torch.optim.", "stable_baselines3.", "sb3_contrib.")
 """Where a class named in policy.json may come from (activation, optimiser, feature extractor)."""
-REPLAY_ARRAYS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
 NOT_ENV_KWARGS = ("split", "scenario")
 """Environment kwargs that choose where a policy is evaluated, not what it was trained on."""
+
+
+def policy_env_kwargs(env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """The environment options a policy carries: ``env_kwargs`` without `NOT_ENV_KWARGS`."""
+    return {k: v for k, v in env_kwargs.items() if k not in NOT_ENV_KWARGS}
 
 
 class PolicyFormatError(ValueError):
@@ -159,95 +165,6 @@ def _resolve_class(name: str, where: str) -> type:
     return obj
 
 
-# ------------------------------------------------------------------------------------- VecNormalize
-
-
-def normalizer_state(venv: Any) -> dict[str, Any]:
-    """The statistics and settings of a `VecNormalize` as JSON (floats round-trip exactly)."""
-    if isinstance(venv.obs_rms, dict):
-        raise ValueError("VecNormalize over dict observations is not supported")
-
-    def rms(r: Any) -> dict[str, Any]:
-        return {"mean": np.asarray(r.mean, dtype=np.float64).tolist(),
-                "var": np.asarray(r.var, dtype=np.float64).tolist(), "count": float(r.count)}
-
-    return {"format": NORMALIZER_FORMAT, "version": VERSION, "norm_obs": bool(venv.norm_obs),
-            "norm_reward": bool(venv.norm_reward), "clip_obs": float(venv.clip_obs),
-            "clip_reward": float(venv.clip_reward), "gamma": float(venv.gamma), "epsilon": float(venv.epsilon),
-            "obs_rms": rms(venv.obs_rms), "ret_rms": rms(venv.ret_rms)}
-
-
-def _running_mean_std(data: Any, shape: tuple[int, ...], where: str) -> Any:
-    from stable_baselines3.common.running_mean_std import RunningMeanStd
-
-    rms = RunningMeanStd(shape=shape)
-    mean, var = np.asarray(data["mean"], dtype=np.float64), np.asarray(data["var"], dtype=np.float64)
-    count = float(data["count"])
-    if mean.shape != shape or var.shape != shape:
-        raise ValueError(f"{where}: statistics of shape {mean.shape}, the observations have {shape}")
-    if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(var)) and np.all(var >= 0) and np.isfinite(count)
-            and count > 0):
-        raise ValueError(f"{where}: statistics are not finite (or a variance is negative)")
-    rms.mean, rms.var, rms.count = mean, var, count
-    return rms
-
-
-_NORMALIZER_SETTINGS = ("norm_obs", "norm_reward", "clip_obs", "clip_reward", "gamma", "epsilon")
-
-
-def _check_normalizer_state(state: Any, where: str) -> dict[str, Any]:
-    if not isinstance(state, dict) or state.get("format") != NORMALIZER_FORMAT:
-        raise ValueError(f"{where}: not a VecNormalize statistics file (format {NORMALIZER_FORMAT!r})")
-    missing = [k for k in (*_NORMALIZER_SETTINGS, "obs_rms", "ret_rms") if k not in state]
-    if missing:
-        raise ValueError(f"{where}: missing {missing}")
-    return state
-
-
-def _settings(state: dict[str, Any], where: str) -> dict[str, Any]:
-    settings = {}
-    for key in _NORMALIZER_SETTINGS:
-        value = state[key]
-        if key.startswith("norm_"):
-            if not isinstance(value, bool):
-                raise ValueError(f"{where}: {key} must be true or false, got {value!r}")
-        elif isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
-            raise ValueError(f"{where}: {key} must be a finite number, got {value!r}")
-        settings[key] = value if key.startswith("norm_") else float(value)
-    return settings
-
-
-def frozen_normalizer(state: dict[str, Any], observation_space: Any, action_space: Any, where: str = "statistics"
-                      ) -> Any:
-    """A `VecNormalize` without an environment, its statistics frozen: what stable-baselines3's
-    own unpickling gives (`__setstate__`, no `set_venv`), built from JSON. Only `normalize_obs`
-    is meant to be called on it."""
-    from stable_baselines3.common.vec_env import VecNormalize
-
-    state = _check_normalizer_state(state, where)
-    shape = tuple(observation_space.shape)
-    normalizer = VecNormalize.__new__(VecNormalize)
-    normalizer.__setstate__({
-        "num_envs": 1, "observation_space": observation_space, "action_space": action_space, "render_mode": None,
-        "metadata": {}, "reset_infos": [{}], "_seeds": [None], "_options": [{}], "norm_obs_keys": None,
-        **_settings(state, where),
-        "obs_rms": _running_mean_std(state["obs_rms"], shape, f"{where} obs_rms"),
-        "ret_rms": _running_mean_std(state["ret_rms"], (), f"{where} ret_rms"),
-        "training": False, "old_reward": np.array([])})
-    return normalizer
-
-
-def wrap_with_normalizer(venv: Any, state: dict[str, Any], where: str = "statistics") -> Any:
-    """`VecNormalize(venv)` with the settings and running statistics of `state` (to train on)."""
-    from stable_baselines3.common.vec_env import VecNormalize
-
-    state = _check_normalizer_state(state, where)
-    wrapper = VecNormalize(venv, training=True, **_settings(state, where))
-    wrapper.obs_rms = _running_mean_std(state["obs_rms"], tuple(venv.observation_space.shape), f"{where} obs_rms")
-    wrapper.ret_rms = _running_mean_std(state["ret_rms"], (), f"{where} ret_rms")
-    return wrapper
-
-
 # ------------------------------------------------------------------------------------------ policy
 
 
@@ -283,7 +200,7 @@ def write_policy(folder: Path, algo: str, policy: Any, normalizer: Any, env_id: 
     parameters = {k: v for k, v in policy._get_constructor_parameters().items() if k != "lr_schedule"}
     document = {"format": POLICY_FORMAT, "version": VERSION, "algo": algo, "policy": _policy_alias(algo, policy),
                 "parameters": _encode(parameters, "policy parameters"), "env_id": env_id,
-                "env_kwargs": {k: v for k, v in env_kwargs.items() if k not in NOT_ENV_KWARGS}}
+                "env_kwargs": policy_env_kwargs(env_kwargs)}
     with contextlib.ExitStack() as stack:
         # Entered in this order, the files move into place in the reverse: weights, statistics, policy.json.
         document_tmp = stack.enter_context(atomic_path(folder / POLICY_JSON))
@@ -430,7 +347,7 @@ def load_sb3_run(path: str | Path, trust_pickle: bool = False) -> LoadedPolicy:
         except Exception as exc:
             raise PolicyFormatError(f"{stats_file}: not a readable VecNormalize pickle ({exc})") from None
         normalizer.training = False
-    env_kwargs = {k: v for k, v in config.get("env_kwargs", {}).items() if k not in NOT_ENV_KWARGS}
+    env_kwargs = policy_env_kwargs(config.get("env_kwargs", {}))
     model.policy.set_training_mode(False)
     return LoadedPolicy(algo, model.policy, normalizer, config.get("env_id", "ODV-ZPathILC-v0"), env_kwargs, folder)
 
@@ -495,114 +412,3 @@ def convert_sb3_run(source: str | Path, target: str | Path, trust_pickle: bool =
     say(f"convert: {source} -> {target}: identical actions on {len(observations)} observations")
     return {"source": str(source), "target": str(target), "algo": original.algo,
             "observations_checked": int(len(observations)), "identical_actions": True}
-
-
-# ---------------------------------------------------------------------------------- training states
-
-
-def save_training_state(model: Any, folder: Path, env_id: str, env_kwargs: dict[str, Any]) -> dict[str, Any]:
-    """Everything `restore_training_state` needs to continue training `model`, into `folder`."""
-    import torch
-    from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
-    from stable_baselines3.common.save_util import recursive_getattr
-
-    save_policy(model, folder, env_id, env_kwargs)
-    state_dicts, variables = model._get_torch_save_params()
-    params = model.get_parameters()
-    extra = {"params": {k: v for k, v in params.items() if k != "policy" and k in state_dicts},
-             "variables": {name: recursive_getattr(model, name).detach().clone() for name in variables
-                           if recursive_getattr(model, name) is not None}}
-    with atomic_path(folder / TRAINING_WEIGHTS) as tmp:
-        torch.save(extra, tmp)
-    document = {"format": TRAINING_FORMAT, "version": VERSION, "algo": _algo_name(model),
-                "num_timesteps": int(model.num_timesteps), "n_updates": int(getattr(model, "_n_updates", 0)),
-                "episode_num": int(getattr(model, "_episode_num", 0)), "replay_buffer": None}
-    if isinstance(model, OffPolicyAlgorithm) and model.replay_buffer is not None:
-        buffer = model.replay_buffer
-        if isinstance(buffer.observations, dict):
-            raise ValueError("replay buffers of dict observations are not supported")
-        filled = buffer.buffer_size if buffer.full else buffer.pos
-        arrays = {name: getattr(buffer, name)[:filled] for name in REPLAY_ARRAYS
-                  if getattr(buffer, name, None) is not None}
-        with atomic_path(folder / REPLAY_BUFFER) as tmp:
-            with tmp.open("wb") as f:
-                np.savez(f, pos=np.int64(buffer.pos), full=np.bool_(buffer.full), **arrays)
-        document["replay_buffer"] = REPLAY_BUFFER
-    write_json(folder / TRAINING_JSON, document)  # last: a training.json means the state is complete
-    return document
-
-
-def read_training_state(folder: Path) -> dict[str, Any]:
-    """Read a training state from `folder` into memory (nothing is applied yet): raises
-    PolicyFormatError naming the file when any part is missing or unreadable."""
-    folder = Path(folder)
-    document = _read_document(folder / TRAINING_JSON, TRAINING_FORMAT)
-    for key in ("num_timesteps", "n_updates", "episode_num"):
-        if isinstance(document.get(key), bool) or not isinstance(document.get(key), int) or document[key] < 0:
-            raise PolicyFormatError(f"{folder / TRAINING_JSON}: {key} must be a whole number >= 0, "
-                                    f"got {document.get(key)!r}")
-    policy_document = _read_document(folder / POLICY_JSON, POLICY_FORMAT)
-    state: dict[str, Any] = {"document": document, "policy_document": policy_document, "folder": folder,
-                             "policy": _load_weights(folder / POLICY_WEIGHTS, "policy weights"),
-                             "extra": _load_weights(folder / TRAINING_WEIGHTS, "training state"),
-                             "normalizer": None, "replay": None}
-    if (folder / NORMALIZER_JSON).exists():
-        state["normalizer"] = _read_document(folder / NORMALIZER_JSON, NORMALIZER_FORMAT)
-    if document.get("replay_buffer"):
-        path = folder / REPLAY_BUFFER
-        try:
-            with np.load(path, allow_pickle=False) as data:
-                state["replay"] = {name: data[name] for name in data.files}
-        except Exception as exc:
-            raise PolicyFormatError(f"{path}: not a readable replay buffer ({exc})") from None
-    extra = state["extra"]
-    if not (isinstance(extra, dict) and isinstance(extra.get("params"), dict)
-            and isinstance(extra.get("variables"), dict)):
-        raise PolicyFormatError(f"{folder / TRAINING_WEIGHTS}: not a training state")
-    return state
-
-
-def restore_training_state(model: Any, state: dict[str, Any]) -> None:
-    """Put a state from `read_training_state` into a freshly built `model` of the same configuration;
-    raises PolicyFormatError when it does not fit."""
-    from stable_baselines3.common.save_util import recursive_getattr, recursive_setattr
-
-    folder = state["folder"]
-    document = state["document"]
-    if document.get("algo") != _algo_name(model):
-        raise PolicyFormatError(f"{folder}: a {document.get('algo')} state, the run trains {_algo_name(model)}")
-    state_dicts, variables = model._get_torch_save_params()
-    params = {"policy": state["policy"], **state["extra"]["params"]}
-    if set(params) != set(state_dicts) or set(state["extra"]["variables"]) - set(variables):
-        raise PolicyFormatError(f"{folder}: holds {sorted(params)}, the {document['algo']} model needs "
-                                f"{sorted(state_dicts)}")
-    try:
-        model.set_parameters(params, exact_match=True, device=model.device)
-        for name, tensor in state["extra"]["variables"].items():
-            if recursive_getattr(model, name).shape != tensor.shape:
-                raise ValueError(f"{name} has shape {tuple(tensor.shape)}")
-            recursive_setattr(model, f"{name}.data", tensor.data)
-    except (RuntimeError, ValueError, KeyError, TypeError) as exc:
-        first = str(exc).strip().splitlines()[0]
-        raise PolicyFormatError(f"{folder}: the saved state does not fit the model ({first})") from None
-    if state["replay"] is not None:
-        _restore_replay(model.replay_buffer, state["replay"], folder / REPLAY_BUFFER)
-    model.num_timesteps = document["num_timesteps"]
-    model._n_updates = document["n_updates"]
-    model._episode_num = document["episode_num"]
-
-
-def _restore_replay(buffer: Any, data: dict[str, np.ndarray], where: Path) -> None:
-    pos, full = int(data["pos"]), bool(data["full"])
-    filled = buffer.buffer_size if full else pos
-    if not 0 <= pos <= buffer.buffer_size:
-        raise PolicyFormatError(f"{where}: position {pos} outside the buffer's {buffer.buffer_size}")
-    for name in REPLAY_ARRAYS:
-        target = getattr(buffer, name, None)
-        if target is None:
-            continue
-        if name not in data or data[name].shape != (filled, *target.shape[1:]):
-            shape = None if name not in data else data[name].shape
-            raise PolicyFormatError(f"{where}: {name} has shape {shape}, expected {(filled, *target.shape[1:])}")
-        target[:filled] = data[name]
-    buffer.pos, buffer.full = pos, full

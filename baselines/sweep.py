@@ -1,6 +1,7 @@
-"""Sweeps on Ray Tune: the benchmark matrix and hyperparameter searches, on this machine or a cluster.
+"""Sweeps on Ray Tune: the runner of the benchmark matrix and hyperparameter searches, here or on a cluster.
 
-A sweep is a YAML file (shipped examples in `baselines/sweeps/`) of one of two kinds:
+A sweep is a YAML file (its schema: `baselines.sweep_schema`; shipped examples in `baselines/sweeps/`) of
+one of two kinds:
 
   matrix   tuners x training seeds: one trial per rule-based tuner (evaluation only) and one per
            (algo, training seed) that trains with `baselines.train.train` and is then evaluated;
@@ -41,186 +42,24 @@ from __future__ import annotations
 import json
 import math
 import os
-from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-import yaml
-
 from . import benchmark
-from .evaluate import (ENV_ID, ITERATIONS, Episode, best_constant, episodes_to_json, evaluate, scenario_indices,
+from .evaluate import (Episode, best_constant, episodes_to_json, evaluate, scenario_indices,
                        summarise)
 from .io import write_json, write_text
+from .policy_io import policy_env_kwargs
+from .sweep_schema import (DOMAINS, INSTALL_HINT, LOCAL_ONLY_KEYS, RULE_TUNERS, SEARCH_METRIC, SEARCH_MODE, SPLITS,
+                           SWEEPS_DIR, Evaluation, RayMissing, SweepConfig, SweepError, load_config, require_ray)
+from .threads import pin_threads, pin_torch_threads, thread_variables
 from .tuners import make_schedule_tuner
 
-SWEEPS_DIR = Path(__file__).parent / "sweeps"
-INSTALL_HINT = ('Ray is an optional extra: pip install ".[ray]" (in the repository root), '
-                'or pip install "ray[tune]" optuna')
-RULE_TUNERS = ("pi-only", "pi-ff") + benchmark.RULES
-"""The rule-based rows of the benchmark, in its order."""
-SPLITS = ("test", "paper", "train")
-DOMAINS = ("uniform", "loguniform", "choice", "randint", "lograndint")
-SEARCH_METRIC, SEARCH_MODE = "auc", "min"
-THREAD_VARIABLES = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
-                    "NUMBA_NUM_THREADS": "1"}
-LOCAL_ONLY_KEYS = ("num_cpus", "resources", "max_failures")
-"""Settings a resumed sweep may change (they describe the machines, not the experiment)."""
-
-
-class SweepError(ValueError):
-    """A sweep file or output folder that cannot be run as asked."""
-
-
-class RayMissing(ImportError):
-    """Ray (or Optuna, for a search) is not installed."""
-
-
-def require_ray(search: bool = False) -> None:
-    """Import Ray Tune (and Optuna for a search) or raise `RayMissing` saying how to install them."""
-    try:
-        import ray  # noqa: F401
-        import ray.tune  # noqa: F401
-
-        if search:
-            import optuna  # noqa: F401
-    except ImportError as exc:
-        raise RayMissing(f"{INSTALL_HINT} ({exc})") from exc
-
-
-# ------------------------------------------------------------------------------------------ the file
-
-
-@dataclass
-class Evaluation:
-    """How trials are evaluated: finally as the benchmark does, periodically for Tune's reports."""
-
-    splits: dict[str, int] = field(default_factory=lambda: {"test": 20, "paper": 5})
-    """Episodes per split of the final evaluation (the benchmark's defaults: 20 test scenarios, 5 paper)."""
-    iterations: int = ITERATIONS
-    seed: int = 1000
-    """Episode e uses reset(seed=seed + e), as in the benchmark (disjoint from training's seeds)."""
-    every: int = 2000
-    """Report to Tune every this many environment steps of training."""
-    episodes: int = 5
-    """Episodes of each periodic evaluation (scenarios 0..episodes-1 of `split`)."""
-    split: str = "test"
-    """The split of the reported metric (the search's objective)."""
-
-
-@dataclass
-class SweepConfig:
-    """A sweep file. `matrix` uses algos, seeds, rules; `search` uses algo, seed, space, num_samples."""
-
-    kind: str
-    name: str
-    env_id: str = ENV_ID
-    algos: list[str] = field(default_factory=lambda: ["ppo", "sac"])
-    seeds: list[int] = field(default_factory=lambda: [0, 1, 2, 3, 4])
-    rules: list[str] = field(default_factory=lambda: list(RULE_TUNERS))
-    algo: str = "ppo"
-    seed: int = 0
-    space: dict[str, dict[str, list[Any]]] = field(default_factory=dict)
-    num_samples: int = 8
-    search_seed: int = 0
-    hyperparams: dict[str, Any] = field(default_factory=dict)
-    """Overrides of the zoo YAML: per algo ({ppo: {n_steps: 64}}) in a matrix, flat in a search."""
-    total_timesteps: int | None = None
-    """Training steps per trial (default: the zoo YAML's n_timesteps)."""
-    n_envs: int | None = None
-    """Envs per trial, stepped in-process (default: the zoo YAML's n_envs, so PPO's rollouts match `train`)."""
-    checkpoint_freq: int = 2000
-    evaluation: Evaluation = field(default_factory=Evaluation)
-    resources: dict[str, float] = field(default_factory=lambda: {"cpu": 1})
-    num_cpus: int | None = None
-    """CPUs of the local Ray instance (default: all of this machine's); ignored with an address."""
-    max_concurrent_trials: int | None = None
-    max_failures: int = 2
-    """Times Tune reruns a trial that failed (a lost node, a killed worker) before it counts as an
-    error; a rerun training trial continues from its run's newest checkpoint."""
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any], name: str | None = None) -> "SweepConfig":
-        data = dict(data or {})
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise SweepError(f"unknown sweep keys {unknown}; known: {sorted(known)}")
-        if "name" not in data and name:
-            data["name"] = name
-        evaluation = data.pop("evaluation", None) or {}
-        if isinstance(evaluation, dict):
-            unknown = sorted(set(evaluation) - {f.name for f in fields(Evaluation)})
-            if unknown:
-                raise SweepError(f"unknown evaluation keys {unknown}")
-            evaluation = Evaluation(**evaluation)
-        if "kind" not in data or "name" not in data:
-            raise SweepError("a sweep needs a `kind` (matrix or search) and a `name`")
-        return cls(**data, evaluation=evaluation).validate()
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-    def validate(self) -> "SweepConfig":
-        if self.kind not in ("matrix", "search"):
-            raise SweepError(f"kind must be 'matrix' or 'search', got {self.kind!r}")
-        ev = self.evaluation
-        if not ev.splits or set(ev.splits) - set(SPLITS):
-            raise SweepError(f"evaluation.splits must name some of {SPLITS}, got {ev.splits}")
-        if ev.split not in ev.splits:
-            raise SweepError(f"evaluation.split {ev.split!r} must be one of evaluation.splits {sorted(ev.splits)}")
-        for what, value in (("evaluation.iterations", ev.iterations), ("evaluation.every", ev.every),
-                            ("evaluation.episodes", ev.episodes), ("checkpoint_freq", self.checkpoint_freq),
-                            *((f"evaluation.splits.{s}", n) for s, n in ev.splits.items())):
-            if not isinstance(value, int) or value < 1:
-                raise SweepError(f"{what} must be an int >= 1, got {value!r}")
-        for what, value in (("total_timesteps", self.total_timesteps), ("n_envs", self.n_envs),
-                            ("num_cpus", self.num_cpus), ("max_concurrent_trials", self.max_concurrent_trials)):
-            if value is not None and (not isinstance(value, int) or value < 1):
-                raise SweepError(f"{what} must be an int >= 1 or absent, got {value!r}")
-        if isinstance(self.max_failures, bool) or not isinstance(self.max_failures, int) or self.max_failures < 0:
-            raise SweepError(f"max_failures must be an int >= 0, got {self.max_failures!r}")
-        if not self.resources or any(not isinstance(v, (int, float)) or v < 0 for v in self.resources.values()):
-            raise SweepError(f"resources must map resource names to amounts >= 0, got {self.resources}")
-        if self.kind == "matrix":
-            unknown = sorted(set(self.rules) - set(RULE_TUNERS))
-            if unknown:
-                raise SweepError(f"unknown rules {unknown}; choose from {list(RULE_TUNERS)}")
-            if not self.rules and not (self.algos and self.seeds):
-                raise SweepError("a matrix needs rules, or algos and seeds")
-            if any(not isinstance(s, int) for s in self.seeds) or len(set(self.seeds)) != len(self.seeds):
-                raise SweepError(f"seeds must be distinct ints, got {self.seeds}")
-            extra = sorted(set(self.hyperparams) - set(self.algos))
-            if extra:
-                raise SweepError(f"a matrix's hyperparams are keyed by algo; {extra} is not in algos {self.algos}")
-        else:
-            if not self.space:
-                raise SweepError("a search needs a `space` of hyperparameter ranges")
-            for key, domain in self.space.items():
-                _check_domain(key, domain)
-            if self.num_samples < 1:
-                raise SweepError(f"num_samples must be >= 1, got {self.num_samples}")
-        return self
-
-
-def _check_domain(key: str, domain: Any) -> None:
-    if not (isinstance(domain, dict) and len(domain) == 1 and next(iter(domain)) in DOMAINS):
-        raise SweepError(f"space.{key} must be one of {{{', '.join(f'{d}: [...]' for d in DOMAINS)}}}, got {domain!r}")
-    (kind, args), = domain.items()
-    if not isinstance(args, list) or not args or (kind != "choice" and len(args) != 2):
-        raise SweepError(f"space.{key}.{kind} takes a list ({'of options' if kind == 'choice' else '[low, high]'}), "
-                         f"got {args!r}")
-
-
-def load_config(path_or_name: str | os.PathLike) -> SweepConfig:
-    """A sweep file by path, or a shipped one by name (`matrix`, `ppo_search`, ...)."""
-    path = Path(path_or_name)
-    if not path.exists() and (SWEEPS_DIR / f"{path_or_name}.yml").exists():
-        path = SWEEPS_DIR / f"{path_or_name}.yml"
-    if not path.exists():
-        shipped = sorted(p.stem for p in SWEEPS_DIR.glob("*.yml"))
-        raise SweepError(f"no sweep file {path_or_name} (shipped: {shipped})")
-    return SweepConfig.from_dict(yaml.safe_load(path.read_text()), name=path.stem)
-
+__all__ = [  # the schema's names stay importable from here
+    "DOMAINS", "Evaluation", "INSTALL_HINT", "LOCAL_ONLY_KEYS", "RULE_TUNERS", "RayMissing", "SEARCH_METRIC",
+    "SEARCH_MODE", "SPLITS", "SWEEPS_DIR", "SweepConfig", "SweepError", "load_config", "require_ray",
+    "collect", "markdown", "run_sweep", "run_trial", "write_outputs",
+]
 
 # ----------------------------------------------------------------------------------------- the trials
 
@@ -239,15 +78,6 @@ def _run_folder(out: Path, cell: dict[str, Any]) -> Path:
     if "trial" in cell:
         return out / "runs" / "search" / cell["trial"]
     return out / "runs" / cell["algo"] / f"seed{cell['seed']}"
-
-
-def _one_thread() -> None:
-    # The trial is the unit of parallelism: one thread for every pool inside it (see the docstring).
-    for variable, value in THREAD_VARIABLES.items():
-        os.environ.setdefault(variable, value)
-    import torch
-
-    torch.set_num_threads(1)
 
 
 def _metrics(episodes: Sequence[Episode], iterations: int) -> dict[str, float]:
@@ -322,7 +152,7 @@ def _train_cell(cell: dict[str, Any], config: SweepConfig, folder: Path, report:
     # train's own EvalCallback (sb3 rewards on random test scenarios) would repeat the work of the
     # Tune report, which evaluates with the benchmark's metric: push it past the end of training.
     train_config.eval_freq = train_config.total_timesteps * train_config.n_envs + 1
-    env_kwargs = {k: v for k, v in train_config.env_kwargs.items() if k not in ("split", "scenario")}
+    env_kwargs = policy_env_kwargs(train_config.env_kwargs)
     ev = config.evaluation
 
     def evaluate_model(model: Any) -> dict[str, float]:
@@ -338,7 +168,8 @@ def _train_cell(cell: dict[str, Any], config: SweepConfig, folder: Path, report:
 
 def run_trial(trial_config: dict[str, Any]) -> None:
     """Ray Tune's trainable: one cell of the matrix, or one sample of the search."""
-    _one_thread()
+    pin_threads()  # the trial is the unit of parallelism: one thread for every pool inside it
+    pin_torch_threads()
     from ray import tune
 
     from .tuners import PolicyTuner
@@ -391,7 +222,7 @@ def _init_ray(address: str | None, num_cpus: int | None) -> None:
     import ray
 
     # Set in every worker before it starts, so that numpy/numba/torch pools come up single-threaded.
-    runtime_env = {"env_vars": dict(THREAD_VARIABLES)}
+    runtime_env = {"env_vars": thread_variables()}
     if address:
         ray.init(address=address, runtime_env=runtime_env)
     else:

@@ -41,8 +41,9 @@ import gymnasium as gym
 import numpy as np
 import yaml
 
-from . import policy_io
+from . import policy_io, training_state
 from .io import atomic_folder, read_json, remove_stale_temp_files, write_json
+from .threads import pin_threads, pin_torch_threads
 
 HYPERPARAMS_DIR = Path(__file__).parent / "hyperparams"
 LEARNED_ACTION_RANGES = {"gamma_range": (0.0, 2.0 ** 0.5), "t_l_range": (0.1, 1.0)}
@@ -209,8 +210,7 @@ def make_vec_env(env_id: str, n_envs: int, seed: int, env_kwargs: dict[str, Any]
         # that spin would steal the other core. Spawned workers read these when they start (only
         # then: this process's numba has read its settings already, and numba refuses a thread
         # count changed under a running pool at its next compile).
-        for variable in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
-            os.environ.setdefault(variable, "1")
+        pin_threads()
     if env_id in odv_env.ENV_IDS:
         env_id = f"odv_env:{env_id}"  # subprocesses import the package (and so register the ids) themselves
     if vec_env == "subproc" and n_envs > 1:
@@ -380,7 +380,7 @@ def save_checkpoint(model: Any, folder: Path, env_id: str, env_kwargs: dict[str,
     keep it and the newest older one (steps beyond it belong to a run this one was resumed past)."""
     steps = int(model.num_timesteps)
     with atomic_folder(folder / str(steps)) as tmp:
-        document = policy_io.save_training_state(model, tmp, env_id, env_kwargs)
+        document = training_state.save_training_state(model, tmp, env_id, env_kwargs)
     older = [p for p in checkpoint_folders(folder.parent) if int(p.name) < steps][:keep - 1]
     for stale in checkpoint_folders(folder.parent):
         if int(stale.name) != steps and stale not in older:
@@ -485,9 +485,9 @@ def _restore(out: Path, build: Any) -> tuple[Any, Path]:
     problems = []
     for folder in folders:
         try:
-            state = policy_io.read_training_state(folder)
+            state = training_state.read_training_state(folder)
             model = build(state["normalizer"])
-            policy_io.restore_training_state(model, state)
+            training_state.restore_training_state(model, state)
         except (policy_io.PolicyFormatError, ValueError) as exc:
             problems.append(f"{folder}: {exc}")
             print(f"train: checkpoint {folder} is unreadable ({exc}); trying the one before it", file=sys.stderr)
@@ -512,10 +512,8 @@ def train(config: TrainConfig, resume: bool = False, progress_bar: bool = True, 
     from stable_baselines3.common.utils import set_random_seed
     from stable_baselines3.common.vec_env import VecNormalize
 
-    import torch
-
     config.resolve()
-    torch.set_num_threads(1)  # tiny networks: more threads only contend with the simulator's
+    pin_torch_threads()  # tiny networks: more threads only contend with the simulator's
     out = Path(config.out)
     stored = prepare_run_folder(out, resume=resume, overwrite=overwrite)
     if stored is not None:

@@ -64,7 +64,7 @@ class ScheduleTuner:
     def act(self, observation: np.ndarray, env: Any) -> np.ndarray:
         base = env.unwrapped
         chosen = self.schedule.next_settings(base.history)
-        passes = chosen.passes or ilc.laws.default_passes(chosen.filter)
+        passes = chosen.passes  # Settings resolves None to the filter's default
         if chosen.filter != base.filter or passes != base.passes:
             raise ValueError(f"{self.name}: the schedule asks for filter {chosen.filter!r} x{passes}, "
                              f"the environment runs {base.filter!r} x{base.passes}")
@@ -97,14 +97,11 @@ class PolicyTuner:
         """Load a policy folder (policy.json, policy.pt, vecnormalize.json: a run folder, its best/ or
         one of its checkpoints) without running any code from it. A stable-baselines3 run (model.zip,
         vecnormalize.pkl) or .zip loads only with `trust_pickle` (pickle runs whatever is in it)."""
-        import torch
-
         from . import policy_io
+        from .threads import pin_torch_threads
 
-        # One intra-op thread: these tiny networks gain nothing from more, and with more, policies run
-        # from several evaluation threads at once reduce in a thread-dependent order (results then
-        # differ from run to run in the last digits, which a closed loop amplifies).
-        torch.set_num_threads(1)
+        # Policies run from several evaluation threads at once: one intra-op thread each (see threads).
+        pin_torch_threads()
         path = Path(path)
         if path.is_file() and path.name == policy_io.POLICY_JSON:
             path = path.parent

@@ -14,12 +14,12 @@ Usage: python benchmarks/bench_envs.py [--seconds 2] [--repeats 3] [--json]
 
 from __future__ import annotations
 
-import os
+from baselines.threads import pin_threads
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")  # before numpy and numba load: one core
+pin_threads()  # before numpy and numba load: one core
 
 import argparse  # noqa: E402
+import os  # noqa: E402
 import json  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402

@@ -13,10 +13,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")  # before numpy and numba load: one core, no thread fights
+from baselines.threads import pin_threads
+
+pin_threads()  # before numpy and numba load: one core, no thread fights
 
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402

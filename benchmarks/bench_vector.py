@@ -19,12 +19,12 @@ Usage: python benchmarks/bench_vector.py [--seconds 3] [--repeats 2] [--train-st
 
 from __future__ import annotations
 
-import os
+from baselines.threads import pin_threads
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")  # before numpy loads: BLAS threads would only contend with the envs
+pin_threads(numba=False)  # before numpy loads: BLAS threads would only contend with the envs
 
 import argparse  # noqa: E402
+import os  # noqa: E402
 import json  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402

@@ -117,18 +117,18 @@ def test_resume_falls_back_past_an_unreadable_checkpoint_and_says_so(tmp_path, c
 def test_a_resumed_sac_run_continues_with_its_replay_buffer_and_optimiser_state(tmp_path):
     import torch
 
-    from baselines import policy_io
+    from baselines import policy_io, training_state
 
     out = tmp_path / "sac"
     train.train(_config(out, total=48, algo="sac"), progress_bar=False)
-    state = policy_io.read_training_state(train.checkpoint_folders(out)[0])
+    state = training_state.read_training_state(train.checkpoint_folders(out)[0])
     config = _config(out, total=48, algo="sac").resolve()
     from stable_baselines3 import SAC
 
     policy, kwargs, _ = train._algo_kwargs(config.hyperparams)
     venv = train.make_vec_env(config.env_id, 1, 0, config.env_kwargs)
     model = SAC(policy, policy_io.wrap_with_normalizer(venv, state["normalizer"]), seed=0, **kwargs)
-    policy_io.restore_training_state(model, state)
+    training_state.restore_training_state(model, state)
     assert model.num_timesteps == 48 and model.replay_buffer.pos == 48
     assert float(model.log_ent_coef) == float(state["extra"]["variables"]["log_ent_coef"])
     assert model.actor.optimizer.state_dict()["state"], "the optimiser's moments came back"
