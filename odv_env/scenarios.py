@@ -268,6 +268,13 @@ def _trajectory(script: str, dt: float) -> Trajectory:
     return trajectory_cache.get(script, dt)
 
 
+def check_split(split: str) -> str:
+    """``split`` if it is one of `SPLITS`; else a ValueError naming them."""
+    if split not in SPLITS:
+        raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
+    return split
+
+
 def make_scenario(split: str, which: int | np.random.Generator | None = None) -> Scenario:
     """Scenario ``which`` of ``split`` (``"paper"``, ``"train"``, ``"test"``).
 
@@ -275,8 +282,7 @@ def make_scenario(split: str, which: int | np.random.Generator | None = None) ->
     ``numpy.random.Generator`` that draws the index (one ``integers`` call), so that a scenario drawn
     at random is still "scenario i" and can be rebuilt from its name.
     """
-    if split not in SPLITS:
-        raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
+    check_split(split)
     if split == "paper":
         if which is not None and not isinstance(which, np.random.Generator) and which != 0:
             raise ValueError(f"the paper split has one scenario (index 0), got {which!r}")
@@ -317,9 +323,7 @@ def episode_scenario(split: str, scenario: int | Scenario | None, script: str | 
     unknown = set(options) - set(OPTION_KEYS)
     if unknown:
         raise ValueError(f"unknown reset option(s) {sorted(unknown)}; the options are {OPTION_KEYS}")
-    split = options.get("split", split)
-    if split not in SPLITS:
-        raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
+    split = check_split(options.get("split", split))
     scenario = options.get("scenario", None if "split" in options else scenario)
     return select_scenario(split, scenario, rng, script=options.get("script", script),
                            config=options.get("config", config))

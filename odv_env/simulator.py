@@ -33,7 +33,7 @@ class TrajectoryLike(Protocol):
 class PassResult:
     """Signals of one pass, row k at t[k]. Orientation in radians; `error` is what an operator sees.
 
-    error = reference - measured pose (orientation wrapped); true_error = reference - true pose;
+    error = reference - measured pose (orientation wrapped; the true pose is `true_pose`);
     u_fb = the PI output (the signal the ILC learns from); command = u_fb + u_ff (+ reference
     velocity with the computed-torque feedforward), inertial (m/s, m/s, rad/s);
     wheel_angle (rad) and wheel_speed (m/s at the rim): (n, n_wheels); saturation (n,) uint8: the
@@ -56,12 +56,6 @@ class PassResult:
     def saturated(self) -> np.ndarray:
         """(n,) bool: period k met an actuator limit (wheel speed, drive motor or friction ellipse)."""
         return self.saturation != 0
-
-    @property
-    def true_error(self) -> np.ndarray:
-        e = self.reference - self.true_pose
-        e[:, 2] = np.angle(np.exp(1j * e[:, 2]))
-        return e
 
     def sigma(self) -> dict[str, float]:
         """Table 1's figure: the standard deviation of each error over the pass (theta in degrees)."""

@@ -58,10 +58,6 @@ class Trial:
         self.passes += 1
         return self.last.error, self.last.u_fb, (self.last.saturation & self.saturation_flags) != 0
 
-    @property
-    def n_samples(self) -> int:
-        return len(self.trajectory.t)
-
 
 def feedforward_bounds(config: SimConfig) -> "ilc.Bounds":
     """The feedforward the vehicle can realise, per inertial axis (x m/s, y m/s, theta rad/s).

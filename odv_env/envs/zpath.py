@@ -94,17 +94,17 @@ from __future__ import annotations
 import math
 from typing import Any, Sequence
 
-import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from numba import njit
 
 from .. import kernel
 from ..params import SimConfig
-from ..render import RENDER_MODES, PassRenderer
-from ..scenarios import SPLITS, Scenario, episode_scenario
+from ..render import RENDER_MODES
+from ..scenarios import Scenario
 from ..simulator import KernelArrays, PassResult, PassStepper
 from ..trial import AXES, INFO_SCALE, MAX_POSITION_ERROR_M, feedforward_bounds
+from .base import PathEnv
 
 __all__ = ["ZPathEnv", "ACTION_LIMITS", "ERROR_SCALE", "PREVIEW_STEPS", "VELOCITY_WINDOW"]
 
@@ -178,7 +178,7 @@ def _triple(value: Sequence[float], name: str) -> np.ndarray:
     return arr
 
 
-class ZPathEnv(gym.Env[np.ndarray, np.ndarray]):
+class ZPathEnv(PathEnv):
     """One pass of a path per episode; the action is the feedforward u_ff of each period."""
 
     metadata = {"render_modes": RENDER_MODES, "render_fps": 25}
@@ -187,12 +187,7 @@ class ZPathEnv(gym.Env[np.ndarray, np.ndarray]):
                  config: SimConfig | None = None, render_mode: str | None = None,
                  action_limits: Sequence[float] = ACTION_LIMITS, error_scale: Sequence[float] = ERROR_SCALE,
                  preview_steps: Sequence[int] = PREVIEW_STEPS, velocity_window: int = VELOCITY_WINDOW) -> None:
-        if split not in SPLITS:
-            raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
-        if render_mode is not None and render_mode not in RENDER_MODES:
-            raise ValueError(f"render_mode must be one of {RENDER_MODES} or None, got {render_mode!r}")
-        self.split, self._scenario, self._script, self._config = split, scenario, script, config
-        self.render_mode = render_mode
+        self._init_path(split, scenario, script, config, render_mode)
         self.action_limits = _triple(action_limits, "action_limits")
         self._weights = 1.0 / _triple(error_scale, "error_scale") ** 2
         # A position error at the observation's bound costs at least this much per period.
@@ -213,16 +208,12 @@ class ZPathEnv(gym.Env[np.ndarray, np.ndarray]):
         self._low, self._high = low, high  # float32, the dtype the jitted clip compares in
         self._obs_dim = high.shape[0]
 
-        self.scenario: Scenario | None = None
-        self.trajectory = None
-        self.noise_seed: int | None = None
         self._stepper: PassStepper | None = None
         self._arrays: KernelArrays | None = None
         self._k = 0
         self._n = 0
         self._dt = 0.0
         self._frame_every = 1
-        self._renderer = PassRenderer(render_mode) if render_mode is not None else None
 
     # ------------------------------------------------------------------ gymnasium API
 
@@ -233,10 +224,7 @@ class ZPathEnv(gym.Env[np.ndarray, np.ndarray]):
         if trial is not None and not (isinstance(trial, (int, np.integer)) and trial >= 0):
             raise ValueError(f"reset option 'trial' must be an int >= 0, got {trial!r}")
         if trial is None or trial == 0:
-            self.scenario = episode_scenario(self.split, self._scenario, self._script, self._config, options,
-                                             self.np_random)
-            self.trajectory = self.scenario.trajectory()
-            self.noise_seed = int(self.np_random.integers(2**63 - 1))
+            self._start_episode(options)
         elif self.scenario is None:
             raise ValueError(f"reset option trial={trial} repeats the last episode's path, but there is none: "
                              "start with trial=0")
@@ -254,8 +242,7 @@ class ZPathEnv(gym.Env[np.ndarray, np.ndarray]):
         obs = np.empty(self._obs_dim, dtype=np.float32)
         a = self._arrays
         _observe(-1, a.ref_vel, a.pose, a.error, a.pi_integral, self._dt, self._preview, self._window, self._low, self._high, obs)
-        if self.render_mode == "human":
-            self.render()
+        self._render_human()
         return obs, {"error": np.zeros(3), "t": 0.0, "noise_seed": self.noise_seed, "scenario": self.scenario.name}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
@@ -282,21 +269,14 @@ class ZPathEnv(gym.Env[np.ndarray, np.ndarray]):
             self.render()
         return obs, reward, terminated, False, info
 
-    def render(self) -> np.ndarray | None:
-        if self._renderer is None:
-            gym.logger.warn("render() called without a render_mode; "
-                            "make the env with render_mode='rgb_array' or 'human'")
-            return None
-        if self._stepper is None:
-            raise RuntimeError("call reset() before render()")
+    def _started(self) -> bool:
+        return self._stepper is not None
+
+    def _frame(self) -> np.ndarray | None:
         st, k = self._stepper, self._k
         track = self._arrays.true_pose[:k]  # the true pose (a drawing, not an observation)
         return self._renderer.frame(st.reference, track, st.body[:3], st.wheel_pos, st.wheel[:, kernel.W_ANGLE],
                                     title=f"{self.scenario.name}  t = {k * self._dt:5.2f} s")
-
-    def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
 
     # ------------------------------------------------------------------ helpers
 
@@ -360,9 +340,6 @@ class ZPathEnv(gym.Env[np.ndarray, np.ndarray]):
             raise ValueError(f"u_ff exceeds the action limits {tuple(self.action_limits)}")
         return a
 
-    def pass_result(self) -> PassResult:
-        """The pass so far (every signal of every period run), as ``simulate_pass`` returns it."""
-        if self._stepper is None:
-            raise RuntimeError("call reset() first")
-        return self._stepper.result()
+    def _latest_pass(self) -> PassResult | None:
+        return None if self._stepper is None else self._stepper.result()
 

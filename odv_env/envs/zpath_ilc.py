@@ -110,104 +110,107 @@ passes in the kernel (the fast path; a test checks both give the same σ sequenc
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, fields, replace
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 
 import ilc
 
 from ..params import SimConfig
-from ..render import RENDER_MODES, PassRenderer
-from ..scenarios import SPLITS, Scenario, episode_scenario
+from ..render import RENDER_MODES
+from ..scenarios import Scenario
 from ..simulator import PassResult
 from ..trial import AXES, INFO_SCALE, MAX_POSITION_ERROR_M, Trial, feedforward_bounds
 from .trial_to_trial import (ADVANCE_RANGE, DIVERGENCE_FACTOR, FILTER, GAMMA_RANGE, HIGH_FREQUENCY_HZ, ITERATIONS,
                              PAPER_ADVANCE, T_L_RANGE_S, UPDATES, TrialToTrialCore)
+from .base import PathEnv
 
-__all__ = ["ZPathILCEnv", "GAMMA_RANGE", "T_L_RANGE_S", "ADVANCE_RANGE", "PAPER_ADVANCE", "ITERATIONS",
+__all__ = ["ZPathILCEnv", "TrialEnvConfig", "GAMMA_RANGE", "T_L_RANGE_S", "ADVANCE_RANGE", "PAPER_ADVANCE", "ITERATIONS",
            "DIVERGENCE_FACTOR", "UPDATES", "FILTER", "MAX_POSITION_ERROR_M", "AXES", "INFO_SCALE"]
 
 
 
-class ZPathILCEnv(TrialToTrialCore, gym.Env[np.ndarray, np.ndarray]):
+@dataclass(frozen=True)
+class TrialEnvConfig:
+    """The options of ``ODV-ZPathILC-v0`` beyond the scenario and the render mode, checked when made.
+
+    ``gymnasium.make("ODV-ZPathILC-v0", iterations=5, ...)`` takes them as keyword arguments; the
+    module docstring says what each one does. Units: t_l_range in seconds, advance and
+    advance_range in samples, high_frequency_hz in Hz, max_position_error_m in metres.
+    """
+
+    iterations: int = ITERATIONS
+    per_axis: bool = False
+    learn_advance: bool = False
+    advance: int = PAPER_ADVANCE
+    filter: str = FILTER
+    passes: int | None = None
+    gamma_range: tuple[float, float] = GAMMA_RANGE
+    t_l_range: tuple[float, float] = T_L_RANGE_S
+    advance_range: tuple[int, int] = ADVANCE_RANGE
+    high_frequency_hz: float = HIGH_FREQUENCY_HZ
+    max_position_error_m: float = MAX_POSITION_ERROR_M
+    divergence_factor: float = DIVERGENCE_FACTOR
+    update: str = UPDATES[0]
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.max_position_error_m) and self.max_position_error_m > 0):
+            raise ValueError(f"max_position_error_m must be finite and > 0, got {self.max_position_error_m!r}")
+        TrialToTrialCore()._init_core(**self.core_options())  # the core's own checks, once, here
+
+    def core_options(self) -> dict[str, Any]:
+        """The keyword arguments of ``TrialToTrialCore._init_core`` for the vehicle's three axes."""
+        options = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "max_position_error_m"}
+        limit = float(self.max_position_error_m)
+        return dict(axes=AXES, info_scale=INFO_SCALE, sigma_max=(limit, limit, math.pi),
+                    max_abs_error=(limit, limit, math.inf), dt=0.01, **options)
+
+
+class ZPathILCEnv(TrialToTrialCore, PathEnv):
     """Trial-to-trial ILC tuning: the action sets the next LSI² update, a step runs one whole pass."""
 
     metadata = {"render_modes": RENDER_MODES, "render_fps": 4}
 
     def __init__(self, split: str = "paper", scenario: int | Scenario | None = None, script: str | None = None,
-                 config: SimConfig | None = None, render_mode: str | None = None, iterations: int = ITERATIONS,
-                 per_axis: bool = False, learn_advance: bool = False, advance: int = PAPER_ADVANCE,
-                 filter: str = FILTER, passes: int | None = None,
-                 gamma_range: tuple[float, float] = GAMMA_RANGE, t_l_range: tuple[float, float] = T_L_RANGE_S,
-                 advance_range: tuple[int, int] = ADVANCE_RANGE, high_frequency_hz: float = HIGH_FREQUENCY_HZ,
-                 max_position_error_m: float = MAX_POSITION_ERROR_M, divergence_factor: float = DIVERGENCE_FACTOR,
-                 update: str = UPDATES[0]) -> None:
-        if split not in SPLITS:
-            raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
-        if render_mode is not None and render_mode not in RENDER_MODES:
-            raise ValueError(f"render_mode must be one of {RENDER_MODES} or None, got {render_mode!r}")
-        if not (math.isfinite(max_position_error_m) and max_position_error_m > 0):
-            raise ValueError(f"max_position_error_m must be finite and > 0, got {max_position_error_m!r}")
-        self.max_position_error_m = float(max_position_error_m)
-        limit = self.max_position_error_m
-        self._init_core(axes=AXES, info_scale=INFO_SCALE, sigma_max=(limit, limit, math.pi),
-                        max_abs_error=(limit, limit, math.inf), dt=0.01, iterations=iterations, per_axis=per_axis,
-                        learn_advance=learn_advance, advance=advance, filter=filter, passes=passes,
-                        gamma_range=gamma_range, t_l_range=t_l_range, advance_range=advance_range,
-                        high_frequency_hz=high_frequency_hz, divergence_factor=divergence_factor, update=update)
-        self.split, self._scenario, self._script, self._config = split, scenario, script, config
-        self.render_mode = render_mode
-        self.scenario: Scenario | None = None
-        self.trajectory = None
-        self.noise_seed: int | None = None
+                 config: SimConfig | None = None, render_mode: str | None = None,
+                 env_config: TrialEnvConfig | None = None, **options: Any) -> None:
+        """``options`` are `TrialEnvConfig`'s fields (they override ``env_config``'s)."""
+        self.env_config = replace(env_config or TrialEnvConfig(), **options)
+        self.max_position_error_m = float(self.env_config.max_position_error_m)
+        self._init_core(**self.env_config.core_options())
+        self._init_path(split, scenario, script, config, render_mode, learning_curve=True)
         self._first: PassResult | None = None
-        self._renderer = PassRenderer(render_mode, learning_curve=True) if render_mode is not None else None
 
     # ------------------------------------------------------------------ gymnasium API
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
         super().reset(seed=seed)
-        self.scenario = episode_scenario(self.split, self._scenario, self._script, self._config, options,
-                                         self.np_random)
-        self.trajectory = self.scenario.trajectory(self.dt)
-        self.noise_seed = int(self.np_random.integers(2**63 - 1))
+        self._start_episode(options, self.dt)
         trial = Trial(self.trajectory, self.scenario.config, seed=self.noise_seed)
         obs, info = self._core_reset(trial, self.trajectory.n, self.learner(self.scenario.config),
                                      {"noise_seed": self.noise_seed, "scenario": self.scenario.name})
         self._first = trial.last
-        if self.render_mode == "human":
-            self.render()
+        self._render_human()
         return obs, info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
         result = self._core_step(action)
-        if self.render_mode == "human":
-            self.render()
+        self._render_human()
         return result
 
     def learner(self, config: SimConfig) -> ilc.Learner:
         """The learning step this environment takes on a vehicle ``config``: its update and divergence rule."""
         return self._make_learner(feedforward_bounds(config))
 
-    def render(self) -> np.ndarray | None:
-        if self._renderer is None:
-            gym.logger.warn("render() called without a render_mode; "
-                            "make the env with render_mode='rgb_array' or 'human'")
-            return None
-        if self._trial is None:
-            raise RuntimeError("call reset() before render()")
+    def _started(self) -> bool:
+        return self._trial is not None
+
+    def _frame(self) -> np.ndarray | None:
         last = self._trial.last
         sigma = np.array(self.sigmas) * np.asarray(INFO_SCALE)
         return self._renderer.frame(self.trajectory.pose, last.true_pose, first_track=self._first.true_pose,
                                     sigma=sigma, title=f"{self.scenario.name}  iteration {self.iteration}")
 
-    def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-
-    def pass_result(self) -> PassResult:
-        """The latest pass (all its signals)."""
-        if self._trial is None or self._trial.last is None:
-            raise RuntimeError("call reset() first")
-        return self._trial.last
+    def _latest_pass(self) -> PassResult | None:
+        return None if self._trial is None else self._trial.last
