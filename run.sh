@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Set-up and entry point: `bash run.sh main` runs the main job (the paper reproduction, then the
-# rule-based against learned benchmark on the shipped policies), `bash run.sh test` the tests.
+# rule-based against learned benchmark on the shipped policies), `bash run.sh test` the linters
+# (ruff, mypy), the documentation build (mkdocs --strict) and the tests.
 # Either one creates the virtual environment (.venv, or $VENV) and installs the project into it
 # the first time (torch's CPU wheel first, so that pip does not pick a multi-GB CUDA build).
 set -euo pipefail
@@ -27,6 +28,10 @@ case "$job" in
     odv-ilc benchmark --out results/benchmark "$@"
     ;;
   test)
+    # The linters and the documentation first (seconds), then the tests (minutes).
+    ruff check
+    mypy
+    NO_MKDOCS_2_WARNING=1 mkdocs build --strict --quiet --site-dir "${TMPDIR:-/tmp}/odv-ilc-site"
     python -m pytest -q "$@"
     ;;
   *)

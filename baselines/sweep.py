@@ -368,7 +368,7 @@ def collect(config: SweepConfig, out: Path, grid: Any) -> dict[str, Any]:
     rows, comparisons = _rows(config, finished)
     document = {"kind": config.kind, "name": config.name, "rows": rows, "comparisons": comparisons,
                 "complete": not errors and not unfinished, "unfinished": unfinished, "errors": errors,
-                "trials": sorted(trials, key=lambda t: t["trial"]), "config": config.to_dict(),
+                "trials": sorted(trials, key=lambda t: str(t["trial"])), "config": config.to_dict(),
                 "experiment": str(out / "tune")}
     if config.kind == "search":
         done = [t for t in trials if t["status"] == "finished" and math.isfinite(t["metrics"].get("auc", math.nan))]

@@ -47,12 +47,9 @@ from .threads import pin_threads, pin_torch_threads
 
 HYPERPARAMS_DIR = Path(__file__).parent / "hyperparams"
 LEARNED_ACTION_RANGES = {"gamma_range": (0.0, 2.0 ** 0.5), "t_l_range": (0.1, 1.0)}
-"""The learned tuners' action ranges (the environment's defaults are γ in [0, 2], T_L in [0, 1] s).
-γ <= √2 is the paper's own bound, eq. (18); it also centres the initial policy (action 0) on
-γ = 0.71 instead of 1.0, which with [0, 2] stayed aggressive and diverged on test. T_L >= 0.1 s:
-the plain update (T_L = 0) learns as fast as anything on short training passes, and PPO learned
-T_L -> 0, which diverges or stalls at the sharp corners of `test` and `paper`; eq. (14) forbids
-T_L = 0 too. Both ranges hold the paper's settings (README, "Learned tuning")."""
+"""The learned tuners' action ranges: γ in [0, √2] (the paper's bound, eq. (18)) and T_L in
+[0.1, 1] s (eq. (14) rules out T_L = 0); both hold the paper's settings. Why they are narrower than
+the environment's defaults is in the CHANGELOG and the tuning guide."""
 ZOO_KEYS = ("n_envs", "n_timesteps", "policy", "normalize", "policy_kwargs", "env_wrapper", "frame_stack",
             "callback", "normalize_kwargs")
 

@@ -4,7 +4,7 @@ The feedforward of the next trial is built from the last trial's feedback throug
 symmetrical double integration (eq. (1)/(4)), ``u_ff' = u_ff + γ·advance(LSI²(u_fb))``; this package
 holds the pieces to run, analyse and tune that on any plant given as a "run one trial" callable.
 
-Modules:
+The modules:
     filters    eq. (4) ``lsi2``, the paper's ``boxcar_filtfilt``, ``local_integration``, ``advance``,
                the responses ``H`` (eq. (8)), ``H_single`` (Remark 3.1) and their exact discrete forms.
     laws       update laws as frozen value types: ``LSI2``, ``PType`` (eq. (3)), ``SingleIntegration``,

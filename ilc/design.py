@@ -193,14 +193,10 @@ def gamma_optimal(G_c_value: ArrayLike, H_value: ArrayLike = 1.0) -> np.ndarray:
 
 
 def gamma_bound() -> float:
-    """γ <= √2, eq. (18).
+    """The paper's upper bound on the learning gain, γ <= √2 (eq. (18)).
 
-    The paper states it without derivation ("for most applications, ω_d is quite small"). It
-    follows from combining eq. (12) with eq. (17): T_L is chosen so that H(ω_d, T_L) = √2/2; at a
-    small ω_d the closed loop tracks, G_c(jω_d) ≈ 1 (A ≈ 1, θ ≈ 0); then eq. (16) gives
-    γ = cos θ/(H A) ≈ 1/(√2/2) = √2. So √2 is the gain that is dead-beat at the band edge ω_d;
-    below it H -> 1 and the same γ gives ρ(0) = |1 - √2| = 0.41 < 1, still convergent, while larger
-    γ approach the DC stability limit γ < 2. It is a rule of thumb for G_c ≈ 1, not a hard bound.
+    Eq. (16) with H(ω_d, T_L) = √2/2 (eq. (12)) and G_c(jω_d) ≈ 1: a rule of thumb for a loop that
+    tracks at ω_d, not a hard bound (the derivation is in the ILC guide of the documentation).
     """
     return math.sqrt(2.0)
 
@@ -274,19 +270,14 @@ def estimate_G_c(
     excitation changes quickly across the bins, so keep it narrow (bins are 2π/T apart: 0.21 rad/s
     on a 30 s pass).
 
-    ``difference=True`` (default) takes the first difference of both Δ signals before the DFT. The
-    same filter 1 - z⁻¹ on both sides leaves the ratio unchanged, but a feedforward change that is
-    step-like (what an ILC update on a ramp-following loop looks like) becomes a signal that starts
-    and ends near zero, so the DFT's implicit periodic extension no longer adds a jump whose
-    response the record does not contain: on a 30 s pass of the test loop this cut the error at
-    1-5 rad/s from 40-300 % to a few percent. The DC bin then compares the end values of the two
-    Δ signals (the steady-state gain only if the loop has settled by the end of the pass).
+    ``difference=True`` (default) takes the first difference of both Δ signals before the DFT: the
+    same filter 1 - z⁻¹ on both sides leaves the ratio unchanged but makes a step-like feedforward
+    change start and end near zero, so the DFT's periodic extension adds no jump. The DC bin then
+    compares the end values of the two Δ signals.
 
     Bins are masked (NaN) where the smoothed |ΔU_ff| (after differencing, if on) is below
-    ``rel_threshold`` times its maximum (not excited: noise over noise), where the coherence is
-    below ``min_coherence``, or where fewer than ``smooth_bins`` consecutive bins pass both tests.
-    What remains is the finite-record (transient) error, of the order of the loop's settling time
-    over the pass length: 2-7 % at 0.3-5 rad/s on the 30 s test loop of the tests.
+    ``rel_threshold`` times its maximum (not excited), where the coherence is below
+    ``min_coherence``, or where fewer than ``smooth_bins`` consecutive bins pass both tests.
 
     Inputs are ``(n,)`` or ``(n, n_axes)``; the result's ``value`` is always ``(n_freq, n_axes)``.
     """

@@ -40,8 +40,7 @@ Gauss-Markov / white std ratio  0.5 -- 1.0 or 2.0 -- 2.5           1.1 -- 1.9
 Train brackets test on both sides wherever a quantity allows it, so a tuner trained on it meets
 sharp corners, fast legs, noisy sensors and far-off vehicles (the phenomena of the test split and
 of the paper's 135-degree Z-path corners), yet never a value that test can draw: the held-out
-values lie between train's bands (an earlier version with train entirely below test taught PPO
-settings that diverged at the first sharp corner it met). A value is drawn uniformly over the
+values lie between train's bands. A value is drawn uniformly over the
 union of its bands. The gaps between the train and test bands keep them apart after the
 script's rounding.
 Every script uses all five Z-commands (translate, translatewithspin, curvewithspin,

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import bisect
 import re
+from typing import cast
 
 from .commands import COMMANDS, Command, Location, ZCommandError, _Command, _first_problem
 
@@ -156,5 +157,5 @@ def _build(cls: type[_Command], arguments: list[tuple[float, int]], s: _Scanner,
     problem = _first_problem(cls, values)
     if problem is not None:
         raise s.error(f"{cls.name}: {problem[1]}", arguments[problem[0]][1])
-    return cls(*values, source=s.location(start))
+    return cast(Command, cls(*values, source=s.location(start)))  # cls is one of the Command union
 

@@ -132,10 +132,10 @@ def _sample(segments: list[_Segment], steps: list[int], commands: tuple[Command,
             pose[rows], velocity[rows], acceleration[rows] = segment.sample(frac, count * dt)
     pose[-1] = segments[-1].end
     _check_finite(commands, starts, pose, velocity, acceleration)
-    arrays = [np.arange(n) * dt, pose, velocity, acceleration, starts]
-    for array in arrays:
+    t = np.arange(n) * dt
+    for array in (t, pose, velocity, acceleration, starts):
         array.setflags(write=False)
-    return Trajectory(*arrays, commands=commands, dt=dt)
+    return Trajectory(t, pose, velocity, acceleration, starts, commands=commands, dt=dt)
 
 
 def _check_finite(commands: tuple[Command, ...], starts: np.ndarray, *arrays: np.ndarray) -> None:
