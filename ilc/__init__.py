@@ -44,7 +44,7 @@ from .design import (
     t_l_from_bandwidth,
 )
 from .constraints import Bounds, Constrained
-from .driver import Divergence, History, IterationRecord, Learner, TrialFunction, run
+from .driver import Divergence, History, IterationRecord, Learner, TrialFunction, next_feedforwards, run
 from .filters import (
     H,
     H_single,
@@ -123,6 +123,7 @@ __all__ = [
     "Constrained",
     # driver
     "run",
+    "next_feedforwards",
     "History",
     "IterationRecord",
     "Learner",

@@ -32,7 +32,7 @@ from numpy.typing import ArrayLike
 from ._util import as_columns, check_dt
 from .laws import Law
 
-__all__ = ["Bounds", "Projector", "Constrained", "project"]
+__all__ = ["Bounds", "Projector", "Constrained", "project", "mask_feedback"]
 
 Projector = Callable[[np.ndarray], np.ndarray]
 """Any map of a feedforward (n, n_axes) onto the feasible set (must be idempotent)."""
@@ -99,10 +99,18 @@ class Constrained:
         u_ff = np.asarray(u_ff, dtype=float)
         u_fb = np.asarray(u_fb, dtype=float)
         if mask is not None:
-            m = np.asarray(mask, dtype=bool)
-            if m.shape == u_fb.shape[:1] and u_fb.ndim == 2:
-                m = m[:, None]
-            elif m.shape != u_fb.shape:
-                raise ValueError(f"mask must have shape {u_fb.shape[:1]} or {u_fb.shape}, got {m.shape}")
-            u_fb = np.where(m, u_fb, 0.0)
+            u_fb = mask_feedback(u_fb, mask)
         return project(np.asarray(self.law.update(u_ff, u_fb, dt=dt), dtype=float), self.constraint)
+
+
+def mask_feedback(u_fb: np.ndarray, mask: ArrayLike) -> np.ndarray:
+    """``u_fb`` with the samples where ``mask`` is False set to 0 (a new array).
+
+    ``mask``: shape ``(n,)`` (all axes) or ``u_fb``'s; True where the feedback is learned from.
+    """
+    m = np.asarray(mask, dtype=bool)
+    if m.shape == u_fb.shape[:1] and u_fb.ndim == 2:
+        m = m[:, None]
+    elif m.shape != u_fb.shape:
+        raise ValueError(f"mask must have shape {u_fb.shape[:1]} or {u_fb.shape}, got {m.shape}")
+    return np.where(m, u_fb, 0.0)

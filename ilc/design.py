@@ -127,6 +127,7 @@ def dominant_frequency(
     *,
     detrend: Literal["constant", "linear"] = "constant",
     pad_factor: int = 8,
+    refine: bool = False,
 ) -> np.ndarray:
     """Frequency (rad/s) of the DFT magnitude peak of ``u_fb`` per axis, DC excluded.
 
@@ -142,10 +143,15 @@ def dominant_frequency(
     * Zero-padding to ``pad_factor·n`` points interpolates the DTFT between the DFT bins: on a
       30 s pass the bins are 2π/30 ≈ 0.21 rad/s apart, too coarse when the peak sits at a few tenths
       of a rad/s (T_L = x*/ω would be quantised by tens of percent).
+    * ``refine=True`` places the peak between the bins by the parabola through the magnitudes of
+      the highest bin and its two neighbours (the vertex, at most half a bin away): about as fine as
+      4x padding for a fraction of the transform's cost (the trial-to-trial environments' choice,
+      with ``pad_factor=1``).
     """
     dt = check_dt(dt)
     check_choice(detrend, "detrend", ("constant", "linear"))
     pad_factor = check_int(pad_factor, "pad_factor", low=1)
+    refine = bool(refine)
     x, shape = as_columns(u_fb, "u_fb")
     n = x.shape[0]
     if n < 3:
@@ -160,7 +166,16 @@ def dominant_frequency(
     power = spectrum.real**2 + spectrum.imag**2  # |X|²: the same arg-max as |X|, without the square roots
     power[:, 0] = 0.0  # DC is zero after detrending up to rounding; never let it win
     best = np.argmax(power, axis=1)
-    peak = 2.0 * np.pi * (best * (1.0 / (nfft * dt)))  # the bins' frequencies as np.fft.rfftfreq gives them, rad/s
+    position = best.astype(float)
+    if refine:
+        k = np.clip(best, 1, power.shape[1] - 2)
+        r = np.arange(power.shape[0])
+        left, mid, right = (np.sqrt(power[r, k + d]) for d in (-1, 0, 1))
+        curve = left - 2.0 * mid + right
+        with np.errstate(invalid="ignore", divide="ignore"):
+            shift = np.where((curve < 0) & (k == best), 0.5 * (left - right) / curve, 0.0)
+        position += np.clip(shift, -0.5, 0.5)
+    peak = 2.0 * np.pi * (position * (1.0 / (nfft * dt)))  # the bins' frequencies as np.fft.rfftfreq gives them, rad/s
     flat = np.sqrt(power[np.arange(power.shape[0]), best]) <= 1e-12 * (1.0 + np.abs(rows).max(axis=1)) * n
     peak = np.where(flat, np.nan, peak)
     return peak.reshape(shape[1:]) if len(shape) > 1 else peak.reshape(())

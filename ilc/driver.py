@@ -30,12 +30,12 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ._util import as_signal, check_dt, check_int, check_real, per_axis
-from .constraints import Bounds, Constrained, Projector
-from .laws import Law
+from .constraints import Bounds, Constrained, Projector, mask_feedback, project
+from .laws import Law, lsi2_update
 from .metrics import LearningCurveMetrics, PassMetrics, learning_curve_metrics, pass_metrics
 from .schedules import Schedule, Settings
 
-__all__ = ["run", "History", "IterationRecord", "Learner", "Divergence", "TrialFunction", "LawFactory"]
+__all__ = ["run", "next_feedforwards", "History", "IterationRecord", "Learner", "Divergence", "TrialFunction", "LawFactory"]
 
 TrialFunction = Callable[[np.ndarray], tuple[ArrayLike, ...]]
 """``trial(u_ff) -> (error, u_fb)`` or ``(error, u_fb, saturated)``: one pass of the plant."""
@@ -251,12 +251,11 @@ class Learner:
 
     def next_feedforward(self, history: History, settings: Settings) -> np.ndarray:
         """The feedforward the update with ``settings`` gives after the latest record."""
-        prev = history[-1]
-        law = (self.law or Settings.law)(settings)
-        if not self.constrained:
-            return np.asarray(law.update(prev.u_ff, prev.u_fb, dt=history.dt), dtype=float)
-        mask = None if not (self.mask_saturated and prev.saturated is not None) else ~prev.saturated
-        return Constrained(law, self.constraint).update(prev.u_ff, prev.u_fb, dt=history.dt, mask=mask)
+        return next_feedforwards([self], [history], [settings])[0]
+
+    def _mask(self, record: IterationRecord) -> np.ndarray | None:
+        """Where the update learns from ``record``'s feedback (None: everywhere)."""
+        return None if not (self.mask_saturated and record.saturated is not None) else ~record.saturated
 
     def step(self, history: History, trial: TrialFunction, settings: Settings) -> IterationRecord | None:
         """One learning iteration: update with ``settings``, run the trial, append its record.
@@ -264,20 +263,24 @@ class Learner:
         Returns the new record (also ``history[-1]``), or None when the update itself was not finite
         (no trial is run then). ``history.diverged`` says whether the run must stop.
         """
-        if history.diverged:
-            raise RuntimeError(f"the run diverged at iteration {history.diverged_at} ({history.reason}): "
-                               "no further step")
-        if not isinstance(settings, Settings):
-            raise TypeError(f"settings must be ilc.Settings, got {type(settings).__name__}")
         u_ff = self.next_feedforward(history, settings)
+        if not self.accept(history, u_ff):
+            return None
+        return self.record(history, u_ff, settings, trial(u_ff.copy()))
+
+    def accept(self, history: History, u_ff: np.ndarray) -> bool:
+        """Whether a new feedforward may be tried; a non-finite one ends the run (``history.diverged``)."""
         if not _finite(u_ff):
             history.diverged, history.diverged_at, history.reason = True, len(history), "non-finite feedforward"
-            return None
-        return self._run_trial(history, trial, u_ff, settings)
+            return False
+        return True
 
-    def _run_trial(self, history: History, trial: TrialFunction, u_ff: np.ndarray,
-                   settings: Settings | None) -> IterationRecord:
-        out = tuple(trial(u_ff.copy()))
+    def record(self, history: History, u_ff: np.ndarray, settings: Settings | None,
+               outputs: Sequence[ArrayLike]) -> IterationRecord:
+        """Append the trial run with ``u_ff`` (its ``outputs``: ``(error, u_fb[, saturated])``) to ``history``
+        and apply the divergence rule: the second half of :meth:`step`, for callers that run the
+        trials of many learning runs themselves (in one batch)."""
+        out = tuple(outputs)
         if len(out) not in (2, 3):
             raise ValueError(f"trial must return (error, u_fb) or (error, u_fb, saturated), got {len(out)} values")
         record = IterationRecord.from_trial(len(history), settings, u_ff, out[1], out[0], history.dt,
@@ -292,6 +295,71 @@ class Learner:
         if reason:
             history.diverged, history.diverged_at, history.reason = True, record.iteration, reason
         return record
+
+    def _run_trial(self, history: History, trial: TrialFunction, u_ff: np.ndarray,
+                   settings: Settings | None) -> IterationRecord:
+        return self.record(history, u_ff, settings, trial(u_ff.copy()))
+
+
+def next_feedforwards(learners: Sequence[Learner], histories: Sequence[History],
+                      settings: Sequence[Settings]) -> list[np.ndarray]:
+    """The next feedforward of several learning runs at once: run i is ``learners[i]`` after
+    ``histories[i]`` with ``settings[i]``.
+
+    Runs with the default LSI² law (``law=None``, a reflecting edge) and a :class:`Bounds` constraint
+    (or none) are updated together, one vectorised :func:`ilc.laws.lsi2_update` per group of equal
+    filter, passes, edge and signal shape; any other run on its own. Each result is bit for bit
+    what the run's own :meth:`Learner.next_feedforward` gives (that method *is* this with one run).
+    """
+    if not len(learners) == len(histories) == len(settings):
+        raise ValueError(f"one learner, history and settings per run: got {len(learners)}, {len(histories)} and "
+                         f"{len(settings)}")
+    out: list[np.ndarray | None] = [None] * len(learners)
+    groups: dict[tuple, list[int]] = {}
+    for i, (learner, history, s) in enumerate(zip(learners, histories, settings)):
+        if history.diverged:
+            raise RuntimeError(f"the run diverged at iteration {history.diverged_at} ({history.reason}): "
+                               "no further step")
+        if not isinstance(s, Settings):
+            raise TypeError(f"settings must be ilc.Settings, got {type(s).__name__}")
+        prev = history[-1]
+        if learner.law is None and s.edge != "renormalise" and (learner.constraint is None
+                                                                 or isinstance(learner.constraint, Bounds)):
+            groups.setdefault((s.filter, s.passes, s.edge, prev.u_ff.shape, history.dt), []).append(i)
+            continue
+        law = (learner.law or Settings.law)(s)
+        if not learner.constrained:
+            out[i] = np.asarray(law.update(prev.u_ff, prev.u_fb, dt=history.dt), dtype=float)
+        else:
+            out[i] = Constrained(law, learner.constraint).update(prev.u_ff, prev.u_fb, dt=history.dt,
+                                                                 mask=learner._mask(prev))
+    for (filter, passes, edge, shape, dt), runs in groups.items():
+        for i, u_ff in zip(runs, _lsi2_group([learners[i] for i in runs], [histories[i][-1] for i in runs],
+                                             [settings[i] for i in runs], filter, passes, edge, shape, dt)):
+            out[i] = u_ff
+    return out  # type: ignore[return-value]
+
+
+def _lsi2_group(learners: list[Learner], records: list[IterationRecord], settings: list[Settings], filter: str,
+                passes: int, edge: str, shape: tuple[int, ...], dt: float) -> list[np.ndarray]:
+    """The masked, projected LSI² update of runs that share the filter and the signal's shape."""
+    n, a = (shape[0], 1) if len(shape) == 1 else shape
+    u_ff = np.stack([r.u_ff for r in records]).reshape(-1, n, a)
+    u_fb = np.stack([r.u_fb for r in records]).reshape(-1, n, a)
+    for b, (learner, record) in enumerate(zip(learners, records)):
+        mask = learner._mask(record)
+        if mask is not None:
+            u_fb[b] = mask_feedback(u_fb[b], mask)
+
+    def per_run(name: str) -> np.ndarray:
+        return np.stack([np.broadcast_to(getattr(s, name), (a,)) for s in settings])
+
+    new = lsi2_update(u_ff, u_fb, per_run("gamma"), per_run("t_l"), per_run("advance"), dt, filter, passes, edge)
+    results = []
+    for b, learner in enumerate(learners):
+        u = new[b].reshape(shape)
+        results.append(u if learner.constraint is None else project(u, learner.constraint))
+    return results
 
 
 def run(

@@ -55,9 +55,9 @@ N = round(2 T_L/dt) + 1 (:func:`boxcar_length`), whose inverse is T_L = (N - 1) 
 
 from __future__ import annotations
 
-import functools
 from typing import Literal
 
+import numba
 import numpy as np
 import scipy.ndimage
 import scipy.special
@@ -130,35 +130,113 @@ def lsi2_kernel(M: int) -> np.ndarray:
 # --------------------------------------------------------------------------------------------
 # filters
 # --------------------------------------------------------------------------------------------
-def _end_pivots(x: np.ndarray, edge: str, support: int) -> tuple[np.ndarray, np.ndarray]:
-    """The values the reflecting edges pivot about, at the first and the last sample.
+# The boxcar passes run in numba: a trial step filters 3 axes (a batched step 3 per environment)
+# of a few thousand samples, where numpy's per-call overhead of a dozen small array operations cost
+# more than the arithmetic. Compiled without fastmath, the sums run in numpy's order (bit for bit the
+# same cumulative sums). nogil: environments stepped on threads filter in parallel.
+_JIT = dict(cache=True, nogil=True, error_model="numpy")
 
-    ``x`` is ``(k, n)``: one signal per row, time along the rows (contiguous, so that the sums and
-    reductions here run along contiguous memory -- along axis 0 of an (n, 3) pass numpy is ten
-    times slower). ``"odd"``: the end samples themselves. ``"fitted"``: the end values of the
-    least-squares lines through the first and the last ``min(support, n)`` samples. Returns (k, 1) each.
+
+@numba.njit(**_JIT)
+def _pivots(x: np.ndarray, fitted: bool, support: int) -> tuple[float, float]:
+    """The values a reflecting edge pivots about at the first and the last sample of the row ``x``.
+
+    ``fitted=False`` ("odd"): the end samples themselves. ``fitted=True``: the end values of the
+    least-squares lines through the first and the last ``min(support, n)`` samples.
     """
-    if edge == "odd":
-        return x[:, :1], x[:, -1:]
-    w = min(support, x.shape[1])
-    t, slope_weights = _line_fit(w)
-    ends = []
-    for seg, t_end in ((x[:, :w], t[0]), (x[:, -w:], t[-1])):
-        # reductions along the rows, not matrix products: no BLAS threads woken on the hot path
-        mean, slope = seg.mean(axis=1), (seg * slope_weights).sum(axis=1)
-        ends.append((mean + slope * t_end)[:, None])
-    return ends[0], ends[1]
+    n = x.shape[0]
+    if not fitted:
+        return x[0], x[n - 1]
+    w = min(support, n)
+    c = (w - 1) / 2.0
+    tt = w * (w * w - 1.0) / 12.0  # Σ (i - c)², i = 0 .. w-1
+    m0 = s0 = m1 = s1 = 0.0
+    for i in range(w):
+        t = i - c
+        m0 += x[i]
+        s0 += x[i] * t
+        m1 += x[n - w + i]
+        s1 += x[n - w + i] * t
+    m0 /= w
+    m1 /= w
+    if tt > 0.0:
+        s0 /= tt
+        s1 /= tt
+    return m0 - s0 * c, m1 + s1 * c
 
 
-@functools.lru_cache(maxsize=64)
-def _line_fit(w: int) -> tuple[np.ndarray, np.ndarray]:
-    """Centred sample times t (w,) and t / Σt² (w,): a row's slope is its sum weighted by the latter."""
-    t = np.arange(w) - (w - 1) / 2.0
-    tt = float(t @ t)
-    slope_weights = t / tt if tt > 0 else np.zeros(w)
-    t.setflags(write=False)
-    slope_weights.setflags(write=False)
-    return t, slope_weights
+@numba.njit(**_JIT)
+def _boxcar_pass_row(x: np.ndarray, N: int, fitted: bool, ext: np.ndarray, fwd: np.ndarray,
+                     out: np.ndarray) -> None:
+    """One forward-backward pass of the length-N boxcar over the row ``x`` (n,), into ``out`` (n,).
+
+    Equals ``scipy.signal.filtfilt(ones(N)/N, 1, x, padtype="odd")`` (for ``fitted=False``) to
+    rounding, in O(n): the signal is point-reflected by N-1 samples at each end (enough: the forward
+    pass reaches N-1 back, the backward pass N-1 ahead, so filtfilt's longer padding and its initial
+    conditions never reach the kept samples), and both moving sums are differences of cumulative
+    sums. The first sample is taken out first so that the sums stay small (rounding ~1e-15
+    relative). ``ext`` (>= n + 2(N-1)) and ``fwd`` (>= n + N-1) are scratch.
+    """
+    n = x.shape[0]
+    if N == 1:
+        out[:n] = x
+        return
+    half = N - 1
+    p0, p1 = _pivots(x, fitted, 4 * N - 3)  # the support of two passes
+    level = x[0]  # a unit-DC-gain filter: taken out here, added back at the end
+    acc = 0.0
+    for j in range(half):  # ext = [2 p0 - x[half..1], x, 2 p1 - x[n-2..n-1-half]] - level, summed up
+        acc += 2.0 * p0 - x[half - j] - level
+        ext[j] = acc
+    for i in range(n):
+        acc += x[i] - level
+        ext[half + i] = acc
+    for j in range(half):
+        acc += 2.0 * p1 - x[n - 2 - j] - level
+        ext[half + n + j] = acc
+    acc = 0.0
+    for m in range(n + half):  # N x the causal average at ext samples N-1 .., summed up
+        acc += ext[half + m] - ext[m - 1] if m > 0 else ext[half]
+        fwd[m] = acc
+    scale = 1.0 / (N * N)
+    out[0] = fwd[half] * scale + level  # N² x the anti-causal average of the forward pass
+    for i in range(1, n):
+        out[i] = (fwd[half + i] - fwd[i - 1]) * scale + level
+
+
+@numba.njit(**_JIT)
+def _boxcar_filtfilt_row(x: np.ndarray, N: int, passes: int, fitted: bool, ext: np.ndarray, fwd: np.ndarray,
+                         tmp: np.ndarray, out: np.ndarray) -> None:
+    """``passes`` forward-backward boxcar passes of the row ``x`` into ``out`` (``tmp``: (n,) scratch)."""
+    if passes == 0:
+        out[:] = x
+        return
+    src = x
+    for p in range(passes):
+        # the last pass lands in out; the ones before alternate so that no pass reads what it writes
+        dst = out if (passes - 1 - p) % 2 == 0 else tmp
+        _boxcar_pass_row(src, N, fitted, ext, fwd, dst)
+        src = dst
+
+
+@numba.njit(**_JIT)
+def _boxcar_rows(x: np.ndarray, N: np.ndarray, passes: int, fitted: bool) -> np.ndarray:
+    """Every row of ``x`` (k, n) filtered with its own boxcar length ``N[r]`` (a new (k, n) array)."""
+    k, n = x.shape
+    out = np.empty((k, n))
+    longest = 1
+    for r in range(k):
+        longest = max(longest, N[r])
+    ext, fwd, tmp = np.empty(n + 2 * (longest - 1)), np.empty(n + longest - 1), np.empty(n)
+    for r in range(k):
+        _boxcar_filtfilt_row(x[r], N[r], passes, fitted, ext, fwd, tmp, out[r])
+    return out
+
+
+def _end_pivots(x: np.ndarray, edge: str, support: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_pivots` of every row of ``x`` (k, n), as two (k, 1) columns."""
+    ends = np.array([_pivots(row, edge == "fitted", support) for row in x]).reshape(-1, 2)
+    return ends[:, :1], ends[:, 1:]
 
 
 def _reflect(x: np.ndarray, half: int, pivots: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
@@ -176,32 +254,6 @@ def _rows(u: ArrayLike, axis: int) -> tuple[np.ndarray, tuple[int, ...]]:
 
 def _unrows(rows: np.ndarray, shape: tuple[int, ...], axis: int) -> np.ndarray:
     return np.moveaxis(rows.reshape(shape), -1, axis)
-
-
-def _boxcar_pass(x: np.ndarray, N: int, edge: str) -> np.ndarray:
-    """One forward-backward pass of the length-N boxcar along the rows of ``x`` (k, n), reflecting edges.
-
-    Equals ``scipy.signal.filtfilt(ones(N)/N, 1, x, padtype="odd")`` (for ``edge="odd"``) to rounding,
-    in O(n): the signal is reflected by N-1 samples at each end (enough: the forward pass reaches N-1
-    back, the backward pass N-1 ahead, so filtfilt's longer padding and its initial conditions never
-    reach the kept samples), and both moving averages are differences of cumulative sums. The first
-    sample is taken out first so that the sums stay small (rounding ~1e-15 relative).
-    """
-    if N == 1:
-        return x.copy()
-    half = N - 1
-    ext = _reflect(x, half, _end_pivots(x, edge, 4 * N - 3))
-    level = x[:, :1].copy()  # a unit-DC-gain filter: taken out here, added back at the end
-    ext -= level
-    c = np.cumsum(ext, axis=1, out=ext)
-    forward = c[:, half:].copy()  # N x the causal average, at ext samples N-1 .. end
-    forward[:, 1:] -= c[:, :-N]
-    c = np.cumsum(forward, axis=1, out=forward)
-    out = c[:, half:].copy()  # N² x the anti-causal average of the forward pass
-    out[:, 1:] -= c[:, :-N]
-    out *= 1.0 / (N * N)
-    out += level
-    return out
 
 
 def _check_reflection(edge: str, reach: int, n: int, what: str) -> None:
@@ -237,11 +289,8 @@ def _symmetric_fir(u: ArrayLike, kernel: np.ndarray, axis: int, edge: str, what:
 def _boxcar_passes(u: ArrayLike, N: int, passes: int, axis: int, edge: str) -> np.ndarray:
     """``passes`` forward-backward boxcar passes of length N along ``axis`` (reflecting edges, O(n))."""
     rows, shape = _rows(u, axis)
-    if passes == 0:
-        rows = rows.copy()
-    for _ in range(passes):
-        rows = _boxcar_pass(rows, N, edge)
-    return _unrows(rows, shape, axis)
+    out = _boxcar_rows(rows, np.full(rows.shape[0], N, dtype=np.int64), passes, edge == "fitted")
+    return _unrows(out, shape, axis)
 
 
 def lsi2(u: ArrayLike, M: int, axis: int = 0, edge: Edge = "odd") -> np.ndarray:

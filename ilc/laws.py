@@ -23,6 +23,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal, Protocol, runtime_checkable
 
+import numba
 import numpy as np
 import scipy.signal
 import scipy.sparse.linalg
@@ -30,9 +31,9 @@ from numpy.typing import ArrayLike
 
 from ._util import as_columns, check_choice, check_dt, check_int, check_real, frozen_param, per_axis
 from .design import ImpulseModel
-from .filters import EDGES, Edge, advance, boxcar_filtfilt, boxcar_length, local_integration, lsi2, samples
+from .filters import EDGES, Edge, _boxcar_filtfilt_row, advance, boxcar_length, local_integration, lsi2, samples
 
-__all__ = ["Law", "LSI2", "PType", "SingleIntegration", "QFilteredPType", "NormOptimal", "FILTERS"]
+__all__ = ["Law", "lsi2_update", "LSI2", "PType", "SingleIntegration", "QFilteredPType", "NormOptimal", "FILTERS"]
 
 PerAxis = float | Sequence[float]
 PerAxisInt = int | Sequence[int]
@@ -59,24 +60,18 @@ def default_passes(filter: str) -> int:
 class _AdvancedUpdate:
     """Shared skeleton: ``out_j = post_j(u_ff_j + γ_j · advance(learn_j(u_fb_j), a_j))`` per axis.
 
-    Subclasses say what ``learn`` (the learning filter on u_fb) and ``post`` (a filter on the
-    whole new feedforward, identity by default) are. They must have ``gamma`` and ``advance``.
+    Subclasses say what ``learn`` (the learning filter on u_fb, all axes' columns at once) and
+    ``post`` (a filter on the whole new feedforward, identity by default) are. They must have ``gamma`` and ``advance``.
     """
 
     gamma: PerAxis
     advance: PerAxisInt
 
-    def _learn(self, u_fb: np.ndarray, j: int, n_axes: int, dt: float) -> np.ndarray:
+    def _learn(self, u_fb: np.ndarray, dt: float) -> np.ndarray:
         return u_fb
 
     def _post(self, u_next: np.ndarray, j: int, n_axes: int, dt: float) -> np.ndarray:
         return u_next
-
-    def _learn_key(self, j: int, n_axes: int) -> float | None:
-        """Axes with the same key share their learning filter, so they are filtered in one call
-        (``_learn`` gets the columns ``(n, k)`` and the first axis's index)."""
-        t_l = getattr(self, "t_l", None)
-        return None if t_l is None else float(per_axis(t_l, n_axes, "t_l")[j])
 
     def update(self, u_ff: ArrayLike, u_fb: ArrayLike, dt: float = 0.01) -> np.ndarray:
         """Next feedforward from this trial's ``u_ff`` and ``u_fb`` (same shape); returns a new array."""
@@ -88,12 +83,7 @@ class _AdvancedUpdate:
         n_axes = ff.shape[1]
         gamma = per_axis(self.gamma, n_axes, "gamma")
         steps = per_axis(self.advance, n_axes, "advance").astype(int)
-        groups: dict[float | None, list[int]] = {}
-        for j in range(n_axes):
-            groups.setdefault(self._learn_key(j, n_axes), []).append(j)
-        learned = np.empty_like(fb)
-        for axes in groups.values():
-            learned[:, axes] = self._learn(fb[:, axes], axes[0], n_axes, dt)
+        learned = self._learn(fb, dt)
         if type(self)._post is _AdvancedUpdate._post and np.all(steps == steps[0]):
             # the common case in one go (the same arithmetic per element as the loop below)
             return (ff + gamma * advance(learned, int(steps[0]))).reshape(shape)
@@ -101,6 +91,56 @@ class _AdvancedUpdate:
         for j in range(n_axes):
             out[:, j] = self._post(ff[:, j] + gamma[j] * advance(learned[:, j], int(steps[j])), j, n_axes, dt)
         return out.reshape(shape)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _lsi2_stack(u_ff: np.ndarray, u_fb: np.ndarray, N: np.ndarray, gamma: np.ndarray, steps: np.ndarray,
+                passes: int, fitted: bool) -> np.ndarray:
+    """Eq. (1) with the filtfilt realisation on stacks: ``out[b, :, j] = u_ff[b, :, j] + γ[b, j] ·
+    advance(filtfilt_N[b, j]^passes(u_fb[b, :, j]), steps[b, j])`` for (B, n, a) stacks."""
+    B, n, a = u_fb.shape
+    out = np.empty((B, n, a))
+    longest = 1
+    for b in range(B):
+        for j in range(a):
+            longest = max(longest, N[b, j])
+    row, learned = np.empty(n), np.empty(n)
+    ext, fwd, tmp = np.empty(n + 2 * (longest - 1)), np.empty(n + longest - 1), np.empty(n)
+    for b in range(B):
+        for j in range(a):
+            for k in range(n):
+                row[k] = u_fb[b, k, j]
+            _boxcar_filtfilt_row(row, N[b, j], passes, fitted, ext, fwd, tmp, learned)
+            g, s = gamma[b, j], steps[b, j]
+            for k in range(n):
+                out[b, k, j] = u_ff[b, k, j] + g * learned[min(k + s, n - 1)]  # advance: hold the last sample
+    return out
+
+
+def lsi2_update(u_ff: np.ndarray, u_fb: np.ndarray, gamma: np.ndarray, t_l: np.ndarray, steps: np.ndarray,
+                dt: float, filter: str = "eq4", passes: int | None = None, edge: str = "odd") -> np.ndarray:
+    """The LSI² update, eq. (1)/(4), of a stack of B learning runs at once: the one home of its arithmetic.
+
+    ``u_ff``, ``u_fb``: (B, n, a) float arrays (time on axis 1); ``gamma``, ``t_l`` [s], ``steps``
+    (the phase advance in samples): (B, a). ``filter``, ``passes``, ``edge`` as in :class:`LSI2`
+    (reflecting edges: "odd" or "fitted"). Run b of the result is exactly what ``LSI2(...).update``
+    gives for run b alone (``LSI2.update`` is this with B = 1), so a batched learning step
+    reproduces single runs bit for bit. Checks nothing: :class:`LSI2` and ``ilc.Settings`` validate.
+    """
+    t_l = np.asarray(t_l, dtype=np.float64)
+    if filter == "filtfilt":
+        N = np.rint(2.0 * t_l / dt).astype(np.int64) + 1  # boxcar_length, vectorised
+    else:  # eq. (4) is one forward-backward pass of the length-2M+1 boxcar
+        N = 2 * np.rint(t_l / dt).astype(np.int64) + 1
+    n = np.shape(u_fb)[1]
+    if N.size and N.max() > n:  # a reflecting edge supplies at most n - 1 samples
+        what = "boxcar length N" if filter == "filtfilt" else "lsi2 kernel 2M+1"
+        raise ValueError(f"t_l={float(t_l.flat[int(np.argmax(N))]):g} s gives a {what} of {int(N.max())} "
+                         f"samples, more than the signal's n={n}: use a smaller T_L")
+    passes = default_passes(filter) if passes is None else passes
+    return _lsi2_stack(np.asarray(u_ff, dtype=np.float64), np.asarray(u_fb, dtype=np.float64), N,
+                       np.asarray(gamma, dtype=np.float64), np.asarray(steps, dtype=np.int64), passes,
+                       edge == "fitted")
 
 
 _GAMMA = dict(low=0.0)
@@ -147,14 +187,30 @@ class LSI2(_AdvancedUpdate):
         passes = default_passes(self.filter) if self.passes is None else self.passes
         _set(self, "passes", check_int(passes, "passes", low=1))
 
-    def _learn(self, u_fb: np.ndarray, j: int, n_axes: int, dt: float) -> np.ndarray:
-        t_l = per_axis(self.t_l, n_axes, "t_l")[j]
-        if self.filter == "filtfilt":
-            return boxcar_filtfilt(u_fb, boxcar_length(t_l, dt), passes=self.passes, edge=self.edge)
-        M = samples(t_l, dt)
-        for _ in range(self.passes):
-            u_fb = lsi2(u_fb, M, edge=self.edge)
-        return u_fb
+    def update(self, u_ff: ArrayLike, u_fb: ArrayLike, dt: float = 0.01) -> np.ndarray:
+        """Next feedforward from this trial's ``u_ff`` and ``u_fb`` (same shape); returns a new array."""
+        if self.edge == "renormalise":
+            return super().update(u_ff, u_fb, dt)
+        dt = check_dt(dt)
+        ff, shape = as_columns(u_ff, "u_ff")
+        fb, fb_shape = as_columns(u_fb, "u_fb")
+        if fb_shape != shape:
+            raise ValueError(f"u_ff and u_fb must have the same shape, got {shape} and {fb_shape}")
+        n_axes = ff.shape[1]
+        t_l = per_axis(self.t_l, n_axes, "t_l")
+        out = lsi2_update(ff[None], fb[None], per_axis(self.gamma, n_axes, "gamma")[None], t_l[None],
+                          per_axis(self.advance, n_axes, "advance")[None], dt, self.filter, self.passes, self.edge)
+        return out[0].reshape(shape)
+
+    def _learn(self, u_fb: np.ndarray, dt: float) -> np.ndarray:
+        """The renormalising edge (eq. (4) only): a truncated kernel, in ``ilc.filters.lsi2``."""
+        out = np.empty_like(u_fb)
+        for j, t_l in enumerate(per_axis(self.t_l, u_fb.shape[1], "t_l")):
+            col = u_fb[:, j]
+            for _ in range(self.passes):
+                col = lsi2(col, samples(t_l, dt), edge=self.edge)
+            out[:, j] = col
+        return out
 
 
 @dataclass(frozen=True)
@@ -192,9 +248,11 @@ class SingleIntegration(_AdvancedUpdate):
         _set(self, "advance", frozen_param(self.advance, "advance", **_ADVANCE))
         check_choice(self.edge, "edge", EDGES)
 
-    def _learn(self, u_fb: np.ndarray, j: int, n_axes: int, dt: float) -> np.ndarray:
-        M = samples(per_axis(self.t_l, n_axes, "t_l")[j], dt)
-        return local_integration(u_fb, M, edge=self.edge)
+    def _learn(self, u_fb: np.ndarray, dt: float) -> np.ndarray:
+        out = np.empty_like(u_fb)
+        for j, t_l in enumerate(per_axis(self.t_l, u_fb.shape[1], "t_l")):
+            out[:, j] = local_integration(u_fb[:, j], samples(t_l, dt), edge=self.edge)
+        return out
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ paper's Z-path and the generated train and test splits) feed the two Gymnasium e
 
 from .params import OuterLoopParams, SensorParams, SimConfig, VehicleParams, WheelControlParams
 from .simulator import PassResult, PassStepper, simulate_batch, simulate_pass
-from .trial import Trial, feedforward_bounds, run_ilc_batch
+from .trial import Trial, feedforward_bounds, run_ilc_batch, run_trials
 from .zcommands import ZPATH_SCRIPT, ZCommandError, Trajectory, format_script, parse, trajectory, zpath
 from .scenarios import SPLITS, Scenario, make_scenario, test_scenarios
 from .envs import ENV_IDS  # registers the Gymnasium ids (entry points: the env modules load on make)
@@ -34,6 +34,6 @@ def __getattr__(name: str):
 __all__ = [
     "ZPATH_SCRIPT", "ZCommandError", "Trajectory", "format_script", "parse", "trajectory", "zpath",
     "OuterLoopParams", "SensorParams", "SimConfig", "VehicleParams", "WheelControlParams",
-    "PassResult", "PassStepper", "simulate_batch", "simulate_pass", "Trial", "feedforward_bounds", "run_ilc_batch",
+    "PassResult", "PassStepper", "simulate_batch", "simulate_pass", "Trial", "feedforward_bounds", "run_ilc_batch", "run_trials",
     "SPLITS", "Scenario", "make_scenario", "test_scenarios", "ENV_IDS", "ZPathEnv", "ZPathILCEnv",
 ]

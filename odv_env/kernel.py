@@ -553,11 +553,12 @@ def _relative_columns(body, wheel):
 
 
 @njit(parallel=True, **_JIT)
-def advance_batch(ref_pose, ref_vel, u_ff, noise, p, wheel_pos, body, wheel, pi_integral,
+def advance_batch(n, ref_pose, ref_vel, u_ff, noise, p, wheel_pos, body, wheel, pi_integral,
                   out_true, out_meas, out_error, out_u_fb, out_command, out_angle, out_speed, out_saturation):
-    """Whole passes for a batch (leading axis b on every array but the reference), in parallel."""
-    n = ref_pose.shape[0]
+    """Whole passes for a batch (leading axis b on every array), in parallel; pass b runs its first
+    n[b] periods (paths of different lengths share padded arrays; the padding is never read)."""
     for b in prange(u_ff.shape[0]):
-        advance(0, n, ref_pose, ref_vel, u_ff[b], noise[b], p[b], wheel_pos[b], body[b], wheel[b],
-                pi_integral[b], out_true[b], out_meas[b], out_error[b], out_u_fb[b], out_command[b],
-                out_angle[b], out_speed[b], out_saturation[b])
+        m = n[b]
+        advance(0, m, ref_pose[b, :m], ref_vel[b, :m], u_ff[b, :m], noise[b, :m], p[b], wheel_pos[b], body[b],
+                wheel[b], pi_integral[b], out_true[b, :m], out_meas[b, :m], out_error[b, :m], out_u_fb[b, :m],
+                out_command[b, :m], out_angle[b, :m], out_speed[b, :m], out_saturation[b, :m])

@@ -244,50 +244,72 @@ def simulate_pass(trajectory: TrajectoryLike, u_ff: np.ndarray | None = None, co
     return stepper.result()
 
 
-def simulate_batch(trajectory: TrajectoryLike, u_ff: np.ndarray | None = None,
+def simulate_batch(trajectory: TrajectoryLike | Sequence[TrajectoryLike],
+                   u_ff: np.ndarray | Sequence[np.ndarray] | None = None,
                    configs: SimConfig | Sequence[SimConfig] | None = None,
-                   seeds: Sequence[int] | None = None, batch_size: int | None = None) -> list[PassResult]:
-    """Run many passes of one trajectory at once, in parallel on all cores (numba prange).
+                   seeds: Sequence[int | Sequence[int]] | None = None,
+                   batch_size: int | None = None) -> list[PassResult]:
+    """Run many passes at once, in parallel on all cores (numba prange): pass i is exactly
+    ``simulate_pass(trajectory_i, u_ff[i], configs[i], seeds[i])``.
 
-    u_ff: (b, n, 3) or None (zeros); configs: one for all, or one per pass (same wheel count);
-    seeds: one per pass (default 0 .. b-1). b is taken from whichever of these is given.
+    trajectory: one for all passes, or one per pass (paths of different lengths are fine);
+    u_ff: (b, n, 3), one (n_i, 3) array per pass, or None (zeros); configs: one for all, or one per
+    pass (same wheel count); seeds: one per pass (default 0 .. b-1). b is taken from whichever of
+    these is given.
     """
+    several = not hasattr(trajectory, "pose")
     sizes = {len(x) for x in (u_ff, seeds) if x is not None}
+    if several:
+        sizes.add(len(trajectory))
     if configs is not None and not isinstance(configs, SimConfig):
         sizes.add(len(configs))
     if batch_size is not None:
         sizes.add(batch_size)
     if len(sizes) != 1:
-        raise ValueError(f"batch size is ambiguous or missing: u_ff, configs, seeds and batch_size give {sorted(sizes)}")
+        raise ValueError(f"batch size is ambiguous or missing: trajectory, u_ff, configs, seeds and batch_size give "
+                         f"{sorted(sizes)}")
     (b,) = sizes
-    u = _check_inputs(trajectory, u_ff, (b,))
+    trajectories = list(trajectory) if several else [trajectory] * b
     if configs is None or isinstance(configs, SimConfig):
         configs = [configs or SimConfig()] * b
     seeds = list(range(b)) if seeds is None else list(seeds)
-    reference = np.ascontiguousarray(trajectory.pose, dtype=np.float64)
-    reference_velocity = np.ascontiguousarray(trajectory.velocity, dtype=np.float64)
-    n, dt = reference.shape[0], _dt(trajectory)
-    packed: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # a config repeated is packed once
-    for c in configs:
-        packed.setdefault(id(c), kernel.pack_params(c, dt))
-    if len({packed[id(c)][1].shape for c in configs}) != 1:
+    lengths = np.array([np.shape(tr.pose)[0] for tr in trajectories], dtype=np.int64)
+    periods = int(lengths.max()) if b else 0
+    dts = [_dt(tr) for tr in trajectories]
+    u = np.zeros((b, periods, 3))
+    reference, reference_velocity = np.zeros((b, periods, 3)), np.zeros((b, periods, 3))
+    for i, tr in enumerate(trajectories):
+        m = lengths[i]
+        u[i, :m] = _check_inputs(tr, None if u_ff is None else u_ff[i])
+        reference[i, :m] = tr.pose
+        reference_velocity[i, :m] = tr.velocity
+    packed: dict[tuple[int, float], tuple[np.ndarray, np.ndarray]] = {}  # a config repeated is packed once
+    for c, dt in zip(configs, dts):
+        packed.setdefault((id(c), dt), kernel.pack_params(c, dt))
+    keys = [(id(c), dt) for c, dt in zip(configs, dts)]
+    if len({packed[k][1].shape for k in keys}) > 1:
         raise ValueError("all configs in a batch must have the same number of wheels")
-    params = np.stack([packed[id(c)][0] for c in configs])
-    wheel_pos = np.stack([packed[id(c)][1] for c in configs])
+    params = np.stack([packed[k][0] for k in keys])
+    wheel_pos = np.stack([packed[k][1] for k in keys])
     # Drawing the noise is a tenth of a pass; numpy's generators release the GIL, so draw on all cores.
-    noise = np.empty((b, n, 3))
+    noise = np.zeros((b, periods, 3))
     with ThreadPoolExecutor(max_workers=numba.get_num_threads()) as pool:
-        list(pool.map(lambda i: _noise(configs[i], n, dt, seeds[i], noise[i]), range(b)))
-    body, wheel, pi_integral = (np.ascontiguousarray(np.stack([x] * b))
-                                for x in _initial_state(reference[0], wheel_pos.shape[1]))
-    outs = {name: np.zeros((b, n, 3)) for name in ("true_pose", "pose", "error", "u_fb", "command")}
-    outs.update({name: np.zeros((b, n, wheel_pos.shape[1])) for name in ("wheel_angle", "wheel_speed")})
-    outs["saturation"] = np.zeros((b, n), dtype=np.uint8)
-    kernel.advance_batch(reference, reference_velocity, u, noise, params, wheel_pos, body, wheel, pi_integral,
-                         outs["true_pose"], outs["pose"], outs["error"], outs["u_fb"], outs["command"],
+        list(pool.map(lambda i: _noise(configs[i], int(lengths[i]), dts[i], seeds[i], noise[i, :lengths[i]]),
+                      range(b)))
+    starts = [_initial_state(reference[i, 0], wheel_pos.shape[1]) for i in range(b)]
+    body, wheel, pi_integral = (np.ascontiguousarray(np.stack([s[j] for s in starts])) for j in range(3))
+    outs = {name: np.zeros((b, periods, 3)) for name in ("true_pose", "pose", "error", "u_fb", "command")}
+    outs.update({name: np.zeros((b, periods, wheel_pos.shape[1])) for name in ("wheel_angle", "wheel_speed")})
+    outs["saturation"] = np.zeros((b, periods), dtype=np.uint8)
+    kernel.advance_batch(lengths, reference, reference_velocity, u, noise, params, wheel_pos, body, wheel,
+                         pi_integral, outs["true_pose"], outs["pose"], outs["error"], outs["u_fb"], outs["command"],
                          outs["wheel_angle"], outs["wheel_speed"], outs["saturation"])
-    t = np.asarray(trajectory.t)
-    return [PassResult(t=t, reference=reference, pose=outs["pose"][i], true_pose=outs["true_pose"][i],
-                       error=outs["error"][i], u_fb=outs["u_fb"][i], u_ff=u[i], command=outs["command"][i],
-                       wheel_angle=outs["wheel_angle"][i], wheel_speed=outs["wheel_speed"][i],
-                       saturation=outs["saturation"][i]) for i in range(b)]
+    results = []
+    for i, tr in enumerate(trajectories):
+        m = lengths[i]
+        results.append(PassResult(t=np.asarray(tr.t), reference=reference[i, :m], pose=outs["pose"][i, :m],
+                                  true_pose=outs["true_pose"][i, :m], error=outs["error"][i, :m],
+                                  u_fb=outs["u_fb"][i, :m], u_ff=u[i, :m], command=outs["command"][i, :m],
+                                  wheel_angle=outs["wheel_angle"][i, :m], wheel_speed=outs["wheel_speed"][i, :m],
+                                  saturation=outs["saturation"][i, :m]))
+    return results

@@ -54,9 +54,29 @@ class Trial:
     """Which `odv_env.kernel.SAT_*` limits count as saturated in the returned flag."""
 
     def __call__(self, u_ff: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        self.last = simulate_pass(self.trajectory, u_ff, self.config, seed=[self.seed, self.passes])
+        return self._ran(simulate_pass(self.trajectory, u_ff, self.config, seed=[self.seed, self.passes]))
+
+    def _ran(self, result: PassResult) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Book pass `result` as this trial's next one; its (error, u_fb, saturated)."""
+        self.last = result
         self.passes += 1
-        return self.last.error, self.last.u_fb, (self.last.saturation & self.saturation_flags) != 0
+        return result.error, result.u_fb, (result.saturation & self.saturation_flags) != 0
+
+
+def run_trials(trials: Sequence[Trial], u_ffs: Sequence[np.ndarray]) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """The next pass of every trial at once, in one `simulate_batch` call (all cores).
+
+    Exactly ``[trial(u_ff) for trial, u_ff in zip(trials, u_ffs)]`` -- the same noise, the same
+    numbers, the same bookkeeping (`passes`, `last`) -- for the trials of a batched environment.
+    """
+    trials = list(trials)
+    if len(u_ffs) != len(trials):
+        raise ValueError(f"one feedforward per trial: {len(u_ffs)} for {len(trials)} trials")
+    if not trials:
+        return []
+    results = simulate_batch([t.trajectory for t in trials], list(u_ffs), [t.config for t in trials],
+                             [[t.seed, t.passes] for t in trials])
+    return [trial._ran(result) for trial, result in zip(trials, results)]
 
     @property
     def n_samples(self) -> int:

@@ -33,7 +33,7 @@ from gymnasium import spaces
 
 import ilc
 
-__all__ = ["TrialToTrialCore", "GAMMA_RANGE", "T_L_RANGE_S", "ADVANCE_RANGE", "PAPER_ADVANCE", "ITERATIONS",
+__all__ = ["TrialToTrialCore", "spectral_features", "GAMMA_RANGE", "T_L_RANGE_S", "ADVANCE_RANGE", "PAPER_ADVANCE", "ITERATIONS",
            "FILTER", "HIGH_FREQUENCY_HZ", "DIVERGENCE_FACTOR", "UPDATES"]
 
 # Defaults, in one place.
@@ -56,7 +56,7 @@ DIVERGENCE_FACTOR = 5.0
 UPDATES = ("constrained", "paper")
 """``update=`` choices: the constrained LSI² update (default, first), or the paper's unconstrained one."""
 _SIGMA_FLOOR = 1e-9  # log σ's lower bound: only a noiseless, perfect pass gets there
-_DFT_PAD = 4  # zero-padding of the u_fb DFT: as fine a peak as ilc's default 8 here, at half the cost
+_DFT_PAD = 2  # zero-padding of the u_fb DFT, the peak refined between bins: finer than 4x padding alone, at a third of its cost
 
 TrialFunction = Callable[[np.ndarray], tuple[np.ndarray, ...]]
 Projection = ilc.Bounds | Callable[[np.ndarray], np.ndarray] | None
@@ -148,29 +148,63 @@ class TrialToTrialCore:
             return ilc.Learner(constraint=paper_constraint, divergence=divergence)
         return ilc.Learner(constraint=constraint, mask_saturated=True, divergence=divergence)
 
+    # A reset and a step each run one trial between a "begin" (what to run) and an "end" (what it
+    # gave): the single environments call the trial in between, a batched environment runs the
+    # trials of all its sub-environments in one kernel call (``odv_env.run_trials``), with the
+    # updates (``ilc.next_feedforwards``) and the spectral features (``spectral_features``) of all of
+    # them computed together -- the same functions, so the same numbers.
+
     def _core_reset(self, trial: TrialFunction, n: int, learner: ilc.Learner,
                     episode_info: dict[str, Any]) -> tuple[np.ndarray, dict]:
         """Start an episode: iteration 0 (the feedback-only trial, u_ff = 0) with ``learner``."""
+        u_ff = self._reset_begin(trial, n, learner, episode_info)
+        return self._reset_end(u_ff, trial(u_ff.copy()))
+
+    def _reset_begin(self, trial: TrialFunction, n: int, learner: ilc.Learner,
+                     episode_info: dict[str, Any]) -> np.ndarray:
+        """A new episode's state; returns iteration 0's feedforward (zeros) for its trial."""
         self._trial, self._n, self._learner = trial, int(n), learner
         self._episode_info = dict(episode_info)
-        self.history = learner.start(trial, np.zeros((self._n, self.n_axes)), self.dt)
+        self.history = ilc.History(dt=self.dt)
         self.iteration = 0
         self._settings_obs = np.zeros(3 * self.n_axes)
-        record = self.history[-1]
+        return np.zeros((self._n, self.n_axes))
+
+    def _reset_end(self, u_ff: np.ndarray, outputs: Sequence[np.ndarray],
+                   features: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
+        """Iteration 0's trial ran with ``u_ff`` and gave ``outputs``; the reset's observation and info."""
+        record = self._learner.record(self.history, u_ff, None, outputs)
         diverged, reason = self.history.diverged, self.history.reason
         sigma = self._sigma(record.sigma, diverged)
         self.sigmas = [sigma]
-        self._update_features(record.u_fb, record.u_ff)
+        self._set_features(record, features)
         self._done = False  # even a failed iteration 0 gets a step: its update then ends the episode cleanly
         return self._observation(sigma, sigma), self._info(sigma, diverged, reason)
 
     def _core_step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict]:
         """One update with the settings ``action`` stands for, and one trial."""
+        settings = self._step_settings(action)
+        u_ff = self._step_feedforward(settings)
+        return self._step_end(settings, u_ff, None if u_ff is None else self._trial(u_ff.copy()))
+
+    def _step_settings(self, action: Any) -> ilc.Settings:
+        """The settings of this step's update (the action checked, T_L fitted to the path)."""
         if self._done:
             raise RuntimeError("the episode is over (or reset() was never called): call reset() first")
-        settings = self._fit_to_path(self.action_to_settings(action))
-        # a failed iteration 0 still gets this step (so the episode ends as any diverged one does)
-        record = None if self.history.diverged else self._learner.step(self.history, self._trial, settings)
+        return self._fit_to_path(self.action_to_settings(action))
+
+    def _step_feedforward(self, settings: ilc.Settings, u_ff: np.ndarray | None = None) -> np.ndarray | None:
+        """The feedforward to try (``u_ff`` when the caller computed it with ``ilc.next_feedforwards``),
+        or None when no trial is to run: a failed iteration 0, or an update that is not finite."""
+        if self.history.diverged:  # a failed iteration 0 still gets this step, which ends the episode
+            return None
+        u_ff = self._learner.next_feedforward(self.history, settings) if u_ff is None else u_ff
+        return u_ff if self._learner.accept(self.history, u_ff) else None
+
+    def _step_end(self, settings: ilc.Settings, u_ff: np.ndarray | None, outputs: Sequence[np.ndarray] | None,
+                  features: np.ndarray | None = None) -> tuple[np.ndarray, float, bool, bool, dict]:
+        """The step's trial ran with ``u_ff`` and gave ``outputs`` (None: none ran); its transition."""
+        record = None if outputs is None else self._learner.record(self.history, u_ff, settings, outputs)
         i = self.iteration + 1
         diverged, reason = self.history.diverged, self.history.reason
         self.iteration = i
@@ -180,7 +214,7 @@ class TrialToTrialCore:
             sigma = np.exp(self._log_sigma_max)
             reward = -(self.iterations - i + 1) * float(np.mean(self._log_sigma_max - np.log(self.sigmas[0])))
         else:
-            self._update_features(record.u_fb, record.u_ff)
+            self._set_features(record, features)
             sigma = self._sigma(record.sigma, False)
             reward = -float(np.mean(np.log(sigma) - np.log(self.sigmas[0])))
         self.sigmas.append(sigma)
@@ -285,26 +319,14 @@ class TrialToTrialCore:
             return np.exp(self._log_sigma_max)
         return np.clip(sigma, _SIGMA_FLOOR, np.exp(self._log_sigma_max))
 
-    def _update_features(self, u_fb: np.ndarray, u_ff: np.ndarray) -> None:
-        if not (np.all(np.isfinite(u_fb)) and np.all(np.isfinite(u_ff))):
-            return  # keep the last finite values
-        with np.errstate(over="ignore", invalid="ignore"):  # a huge but finite pass: clipped in the observation
-            self._spectral_features(u_fb, u_ff)
-
-    def _spectral_features(self, u_fb: np.ndarray, u_ff: np.ndarray) -> None:
-        a = self.n_axes
-        omega = ilc.dominant_frequency(u_fb, self.dt, pad_factor=_DFT_PAD) if u_fb.shape[0] >= 3 else np.zeros(a)
-        self._features[:a] = np.where(np.isfinite(omega), omega, 0.0)
-        n = u_ff.shape[0]
-        nfft = scipy.fft.next_fast_len(n, real=True)  # zero-padding: the share barely moves, the FFT is 10x faster
-        spectrum = scipy.fft.rfft(np.ascontiguousarray(u_ff.T), n=nfft, axis=1)  # rows: cheap reductions
-        power = spectrum.real**2 + spectrum.imag**2
-        high = _above(nfft, self.dt, self.high_frequency_hz)
-        total = power.sum(axis=1)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            share = np.where(total > 0, power[:, high].sum(axis=1) / total, 0.0)
-        self._features[:a] = np.where(np.isfinite(self._features[:a]), self._features[:a], 0.0)
-        self._features[a:] = np.where(np.isfinite(share), share, 0.0)
+    def _set_features(self, record: ilc.IterationRecord | None, features: np.ndarray | None) -> None:
+        """The observation's spectral entries from ``record`` (``features``: precomputed by
+        :func:`spectral_features`); a pass with non-finite signals keeps the last values."""
+        if record is None or not (np.all(np.isfinite(record.u_fb)) and np.all(np.isfinite(record.u_ff))):
+            return
+        if features is None:
+            features = spectral_features(record.u_fb[None], record.u_ff[None], self.dt, self.high_frequency_hz)[0]
+        self._features[:] = features
 
     def _observation(self, sigma: np.ndarray, previous: np.ndarray) -> np.ndarray:
         log_s = np.log(sigma)
@@ -316,6 +338,30 @@ class TrialToTrialCore:
         scaled = sigma * self._info_scale
         return {"iteration": self.iteration, "sigma": {k: float(v) for k, v in zip(self.axes, scaled)},
                 "diverged": diverged, "reason": reason, **self._episode_info}
+
+
+def spectral_features(u_fb: np.ndarray, u_ff: np.ndarray, dt: float, high_frequency_hz: float) -> np.ndarray:
+    """The observation's spectral entries of B passes at once: (B, 2a) rows of [dominant frequency of
+    u_fb (a) rad/s, high-frequency share of u_ff (a)] for (B, n, a) stacks of finite signals.
+
+    The dominant frequency is ``ilc.dominant_frequency`` (DC excluded; 0 for a flat signal, and for
+    a pass shorter than 3 samples); the share is u_ff's energy above ``high_frequency_hz`` over all
+    (0 when u_ff = 0). Every row is computed on its own, so a batch gives each pass's single values.
+    """
+    B, n, a = u_fb.shape
+    out = np.zeros((B, 2 * a))
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # huge but finite: clipped later
+        if n >= 3:
+            columns = u_fb.transpose(1, 0, 2).reshape(n, B * a)
+            omega = ilc.dominant_frequency(columns, dt, pad_factor=_DFT_PAD, refine=True).reshape(B, a)
+            out[:, :a] = np.where(np.isfinite(omega), omega, 0.0)
+        nfft = scipy.fft.next_fast_len(n, real=True)  # zero-padding: the share barely moves, the FFT is 10x faster
+        spectrum = scipy.fft.rfft(np.ascontiguousarray(u_ff.transpose(0, 2, 1)), n=nfft, axis=2)  # rows: cheap sums
+        power = spectrum.real**2 + spectrum.imag**2
+        total = power.sum(axis=2)
+        share = np.where(total > 0, power[:, :, _above(nfft, dt, high_frequency_hz)].sum(axis=2) / total, 0.0)
+        out[:, a:] = np.where(np.isfinite(share), share, 0.0)
+    return out
 
 
 @functools.lru_cache(maxsize=16)

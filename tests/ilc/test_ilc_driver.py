@@ -125,6 +125,6 @@ def test_ilc_never_imports_the_vehicle_or_the_baselines() -> None:
                 names = [node.module or ""]
             for name in names:
                 top = name.split(".")[0]
-                assert top in {"numpy", "scipy", "__future__", "math", "collections", "dataclasses", "typing", "functools"}, (
+                assert top in {"numpy", "scipy", "numba", "__future__", "math", "collections", "dataclasses", "typing", "functools"}, (
                     f"{path.name} imports {name}"
                 )
