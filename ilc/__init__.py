@@ -45,7 +45,7 @@ from .design import (
     t_l_from_bandwidth,
 )
 from .constraints import Bounds, Constrained
-from .driver import Divergence, Learner, TrialFunction, run
+from .driver import Divergence, Learner, TrialFunction, next_feedforwards, run
 from .filters import (
     H,
     H_single,
@@ -126,6 +126,7 @@ __all__ = [
     "Constrained",
     # driver
     "run",
+    "next_feedforwards",
     "History",
     "IterationRecord",
     "Learner",
