@@ -296,7 +296,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--vec-env", choices=("batched", "subproc", "dummy"), default=None,
                    help="batched: the native vector env on all cores (the default for ODV-ZPath-v0); subproc: a "
                         "process per env; dummy: one after another (the default for ODV-ZPathILC-v0: fastest there, "
-                        "see the README's Speed section)")
+                        "see the Speed guide, docs/speed.md)")
     p.add_argument("--json", action="store_true")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr (--json implies it)")
     p.set_defaults(handler=cmd_train)

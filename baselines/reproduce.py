@@ -3,7 +3,7 @@ learning curves, and the long run that tests the paper's claim about the plain u
 
 `reproduce()` computes everything and returns one JSON-ready dict; `write_outputs()` draws the
 figures and writes the JSON and a Markdown summary (atomically). Orientation errors are reported in
-degrees (Table 1 does not state its unit; degrees is the likely one, see the README).
+degrees (Table 1 does not state its unit; degrees is the likely one, see the reproduction guide, docs/reproduction.md).
 """
 
 from __future__ import annotations

@@ -140,7 +140,7 @@ class TrainConfig:
 VEC_ENVS = ("batched", "subproc", "dummy")
 """``--vec-env`` choices."""
 DEFAULT_VEC_ENV = {"ODV-ZPath-v0": "batched", "ODV-ZPathILC-v0": "dummy"}
-"""The fastest ``--vec-env`` per id, measured on a quiet 2-core machine (README, Speed): the per-period
+"""The fastest ``--vec-env`` per id, measured on a quiet 2-core machine (the Speed guide, docs/speed.md): the per-period
 env gains 3.4x from one jitted call for all sub-envs; the trial env's update holds the GIL, so its
 threads gain nothing there and in-process sequential stepping (no thread or process hand-offs) wins."""
 
