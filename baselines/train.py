@@ -41,17 +41,15 @@ import gymnasium as gym
 import numpy as np
 import yaml
 
-from . import policy_io
+from . import policy_io, training_state
 from .io import atomic_folder, read_json, remove_stale_temp_files, write_json
+from .threads import pin_threads, pin_torch_threads
 
 HYPERPARAMS_DIR = Path(__file__).parent / "hyperparams"
 LEARNED_ACTION_RANGES = {"gamma_range": (0.0, 2.0 ** 0.5), "t_l_range": (0.1, 1.0)}
-"""The learned tuners' action ranges (the environment's defaults are γ in [0, 2], T_L in [0, 1] s).
-γ <= √2 is the paper's own bound, eq. (18); it also centres the initial policy (action 0) on
-γ = 0.71 instead of 1.0, which with [0, 2] stayed aggressive and diverged on test. T_L >= 0.1 s:
-the plain update (T_L = 0) learns as fast as anything on short training passes, and PPO learned
-T_L -> 0, which diverges or stalls at the sharp corners of `test` and `paper`; eq. (14) forbids
-T_L = 0 too. Both ranges hold the paper's settings (README, "Learned tuning")."""
+"""The learned tuners' action ranges: γ in [0, √2] (the paper's bound, eq. (18)) and T_L in
+[0.1, 1] s (eq. (14) rules out T_L = 0); both hold the paper's settings. Why they are narrower than
+the environment's defaults is in the CHANGELOG and the tuning guide."""
 ZOO_KEYS = ("n_envs", "n_timesteps", "policy", "normalize", "policy_kwargs", "env_wrapper", "frame_stack",
             "callback", "normalize_kwargs")
 
@@ -142,7 +140,7 @@ class TrainConfig:
 VEC_ENVS = ("batched", "subproc", "dummy")
 """``--vec-env`` choices."""
 DEFAULT_VEC_ENV = {"ODV-ZPath-v0": "batched", "ODV-ZPathILC-v0": "dummy"}
-"""The fastest ``--vec-env`` per id, measured on a quiet 2-core machine (README, Speed): the per-period
+"""The fastest ``--vec-env`` per id, measured on a quiet 2-core machine (the Speed guide, docs/speed.md): the per-period
 env gains 3.4x from one jitted call for all sub-envs; the trial env's update holds the GIL, so its
 threads gain nothing there and in-process sequential stepping (no thread or process hand-offs) wins."""
 
@@ -209,8 +207,7 @@ def make_vec_env(env_id: str, n_envs: int, seed: int, env_kwargs: dict[str, Any]
         # that spin would steal the other core. Spawned workers read these when they start (only
         # then: this process's numba has read its settings already, and numba refuses a thread
         # count changed under a running pool at its next compile).
-        for variable in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
-            os.environ.setdefault(variable, "1")
+        pin_threads()
     if env_id in odv_env.ENV_IDS:
         env_id = f"odv_env:{env_id}"  # subprocesses import the package (and so register the ids) themselves
     if vec_env == "subproc" and n_envs > 1:
@@ -380,7 +377,7 @@ def save_checkpoint(model: Any, folder: Path, env_id: str, env_kwargs: dict[str,
     keep it and the newest older one (steps beyond it belong to a run this one was resumed past)."""
     steps = int(model.num_timesteps)
     with atomic_folder(folder / str(steps)) as tmp:
-        document = policy_io.save_training_state(model, tmp, env_id, env_kwargs)
+        document = training_state.save_training_state(model, tmp, env_id, env_kwargs)
     older = [p for p in checkpoint_folders(folder.parent) if int(p.name) < steps][:keep - 1]
     for stale in checkpoint_folders(folder.parent):
         if int(stale.name) != steps and stale not in older:
@@ -485,9 +482,9 @@ def _restore(out: Path, build: Any) -> tuple[Any, Path]:
     problems = []
     for folder in folders:
         try:
-            state = policy_io.read_training_state(folder)
+            state = training_state.read_training_state(folder)
             model = build(state["normalizer"])
-            policy_io.restore_training_state(model, state)
+            training_state.restore_training_state(model, state)
         except (policy_io.PolicyFormatError, ValueError) as exc:
             problems.append(f"{folder}: {exc}")
             print(f"train: checkpoint {folder} is unreadable ({exc}); trying the one before it", file=sys.stderr)
@@ -512,10 +509,8 @@ def train(config: TrainConfig, resume: bool = False, progress_bar: bool = True, 
     from stable_baselines3.common.utils import set_random_seed
     from stable_baselines3.common.vec_env import VecNormalize
 
-    import torch
-
     config.resolve()
-    torch.set_num_threads(1)  # tiny networks: more threads only contend with the simulator's
+    pin_torch_threads()  # tiny networks: more threads only contend with the simulator's
     out = Path(config.out)
     stored = prepare_run_folder(out, resume=resume, overwrite=overwrite)
     if stored is not None:

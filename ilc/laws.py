@@ -31,7 +31,7 @@ from numpy.typing import ArrayLike
 
 from ._util import as_columns, check_choice, check_dt, check_int, check_real, frozen_param, per_axis
 from .design import ImpulseModel
-from .filters import EDGES, Edge, _boxcar_filtfilt_row, advance, boxcar_length, local_integration, lsi2, samples
+from .filters import EDGES, Edge, _boxcar_filtfilt_row, advance, local_integration, lsi2, samples
 
 __all__ = ["Law", "lsi2_update", "LSI2", "PType", "SingleIntegration", "QFilteredPType", "NormOptimal", "FILTERS"]
 

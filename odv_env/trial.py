@@ -78,10 +78,6 @@ def run_trials(trials: Sequence[Trial], u_ffs: Sequence[np.ndarray]) -> list[tup
                              [[t.seed, t.passes] for t in trials])
     return [trial._ran(result) for trial, result in zip(trials, results)]
 
-    @property
-    def n_samples(self) -> int:
-        return len(self.trajectory.t)
-
 
 def feedforward_bounds(config: SimConfig) -> "ilc.Bounds":
     """The feedforward the vehicle can realise, per inertial axis (x m/s, y m/s, theta rad/s).

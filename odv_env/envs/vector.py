@@ -84,7 +84,7 @@ class ZPathILCVectorEnv(SyncVectorEnv):
                 raise TypeError(f"ZPathILCVectorEnv needs unwrapped ZPathILCEnv sub-environments, got {env!r}")
         self.num_threads = int(num_threads or numba.config.NUMBA_NUM_THREADS)  # at most numba's, when used
 
-    def _run(self, runs: list[tuple[int, np.ndarray]]) -> tuple[list[tuple[np.ndarray, ...]], list[np.ndarray]]:
+    def _run(self, runs: list[tuple[int, np.ndarray]]) -> tuple[list[tuple[np.ndarray, np.ndarray, np.ndarray]], list[np.ndarray]]:
         """The passes of ``runs`` ((sub-env, u_ff) pairs) in one kernel call, and their spectral features."""
         if not runs:
             return [], []
