@@ -52,6 +52,15 @@ def _set(obj: object, name: str, value: object) -> None:
     object.__setattr__(obj, name, value)  # frozen dataclass: store the validated, hashable form
 
 
+def _columns(u_ff: ArrayLike, u_fb: ArrayLike) -> tuple[np.ndarray, np.ndarray, tuple[int, ...]]:
+    """A trial's ``u_ff`` and ``u_fb`` as (n, n_axes) columns, checked to match; also their shape."""
+    ff, shape = as_columns(u_ff, "u_ff")
+    fb, fb_shape = as_columns(u_fb, "u_fb")
+    if fb_shape != shape:
+        raise ValueError(f"u_ff and u_fb must have the same shape, got {shape} and {fb_shape}")
+    return ff, fb, shape
+
+
 def default_passes(filter: str) -> int:
     """Eq. (4) is one pass; the paper's simulation applied ``filtfilt`` twice."""
     return 1 if filter == "eq4" else 2
@@ -76,10 +85,7 @@ class _AdvancedUpdate:
     def update(self, u_ff: ArrayLike, u_fb: ArrayLike, dt: float = 0.01) -> np.ndarray:
         """Next feedforward from this trial's ``u_ff`` and ``u_fb`` (same shape); returns a new array."""
         dt = check_dt(dt)
-        ff, shape = as_columns(u_ff, "u_ff")
-        fb, fb_shape = as_columns(u_fb, "u_fb")
-        if fb_shape != shape:
-            raise ValueError(f"u_ff and u_fb must have the same shape, got {shape} and {fb_shape}")
+        ff, fb, shape = _columns(u_ff, u_fb)
         n_axes = ff.shape[1]
         gamma = per_axis(self.gamma, n_axes, "gamma")
         steps = per_axis(self.advance, n_axes, "advance").astype(int)
@@ -207,10 +213,7 @@ class LSI2(_AdvancedUpdate):
         if self.edge == "renormalise":
             return super().update(u_ff, u_fb, dt)
         dt = check_dt(dt)
-        ff, shape = as_columns(u_ff, "u_ff")
-        fb, fb_shape = as_columns(u_fb, "u_fb")
-        if fb_shape != shape:
-            raise ValueError(f"u_ff and u_fb must have the same shape, got {shape} and {fb_shape}")
+        ff, fb, shape = _columns(u_ff, u_fb)
         n_axes = ff.shape[1]
         t_l = per_axis(self.t_l, n_axes, "t_l")
         out = lsi2_update(ff[None], fb[None], per_axis(self.gamma, n_axes, "gamma")[None], t_l[None],
@@ -334,10 +337,7 @@ class NormOptimal:
         dt = check_dt(dt)
         if not np.isclose(dt, self.model.dt):
             raise ValueError(f"dt={dt:g} s differs from the model's dt={self.model.dt:g} s")
-        ff, shape = as_columns(u_ff, "u_ff")
-        fb, fb_shape = as_columns(u_fb, "u_fb")
-        if fb_shape != shape:
-            raise ValueError(f"u_ff and u_fb must have the same shape, got {shape} and {fb_shape}")
+        ff, fb, shape = _columns(u_ff, u_fb)
         n, n_axes = ff.shape
         if n_axes != self.model.n_axes:
             raise ValueError(f"the model has {self.model.n_axes} axes but the signal has {n_axes}")

@@ -5,7 +5,7 @@ kinematics, shortest-turn steering, desaturation), the sampled wheel PID loops, 
 torque-speed limits, the tyres (slip forces on the friction ellipse with load transfer, scrub
 torque), the rigid-body dynamics of the chassis and its steering assemblies, and the paper's outer
 PI loop with its feedforward summing point (Fig. 4). The whole-pass simulator, the batched simulator
-and the step-by-step interface all call `advance`, so stepping through a pass gives bit-for-bit the
+and the step-by-step interface all call `run_periods`, so stepping through a pass gives bit-for-bit the
 numbers of the whole pass.
 
 Timeline of control period k (t_k = k * dt):
@@ -51,7 +51,7 @@ Parameters travel as one flat float64 vector (indices `P_*`, then three entries 
 `P_WHEEL_LOADS`), built by `pack_params`; the layout of it and of the states is `odv_env.kernel_layout`.
 
 Developers: numba caches compiled code per source file, and `odv_env/envs/zpath.py` calls
-`advance` from its own cached jitted step, so after editing this file remove the stale caches
+`run_periods` from its own cached jitted step, so after editing this file remove the stale caches
 (`find odv_env -name '*.nb[ic]' -delete`); the step-equals-whole-pass tests catch a stale one.
 """
 
@@ -330,7 +330,7 @@ def _physics_substep(h, p, wheel_pos, body, wheel):
 
 
 @njit(nogil=True, **_JIT)  # nogil: passes of different paths run in parallel threads
-def advance(k0, k1, ref_pose, ref_vel, u_ff, noise, p, wheel_pos, body, wheel, pi_integral,
+def run_periods(k0, k1, ref_pose, ref_vel, u_ff, noise, p, wheel_pos, body, wheel, pi_integral,
             out_true, out_meas, out_error, out_u_fb, out_command, out_angle, out_speed, out_saturation):
     """Run control periods k0 .. k1-1 of a pass, updating the state arrays in place.
 
@@ -415,12 +415,12 @@ def _relative_columns(body, wheel):
 
 
 @njit(parallel=True, **_JIT)
-def advance_batch(n, ref_pose, ref_vel, u_ff, noise, p, wheel_pos, body, wheel, pi_integral,
+def run_passes(n, ref_pose, ref_vel, u_ff, noise, p, wheel_pos, body, wheel, pi_integral,
                   out_true, out_meas, out_error, out_u_fb, out_command, out_angle, out_speed, out_saturation):
     """Whole passes for a batch (leading axis b on every array), in parallel; pass b runs its first
     n[b] periods (paths of different lengths share padded arrays; the padding is never read)."""
     for b in prange(u_ff.shape[0]):
         m = n[b]
-        advance(0, m, ref_pose[b, :m], ref_vel[b, :m], u_ff[b, :m], noise[b, :m], p[b], wheel_pos[b], body[b],
+        run_periods(0, m, ref_pose[b, :m], ref_vel[b, :m], u_ff[b, :m], noise[b, :m], p[b], wheel_pos[b], body[b],
                 wheel[b], pi_integral[b], out_true[b, :m], out_meas[b, :m], out_error[b, :m], out_u_fb[b, :m],
                 out_command[b, :m], out_angle[b, :m], out_speed[b, :m], out_saturation[b, :m])

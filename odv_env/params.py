@@ -7,7 +7,7 @@ carries a marker in its ``dataclasses.field`` metadata, ``metadata["source"]``:
   physics);
 * ``"estimate"``: chosen to be physically plausible for a ~700 kg six-wheel platform on small
   industrial tyres; the free ones among them were fitted to the paper's Table 1
-  (``scripts/calibrate.py``, README "Calibration"). The sensitivity study
+  (``scripts/calibrate.py``, docs/model.md "Calibration"). The sensitivity study
   (``odv-ilc sensitivity``) varies every one of them;
 * ``"design"``: a choice of the controller's or the simulator's design (a switch, a numerical
   regularisation), not a property of the T1.

@@ -103,9 +103,9 @@ def _initial_state(start_pose: np.ndarray, n_wheels: int) -> tuple[np.ndarray, n
 
 
 class KernelArrays(NamedTuple):
-    """The arrays `kernel.advance` takes after (k0, k1), in its order: inputs, state, outputs.
+    """The arrays `kernel.run_periods` takes after (k0, k1), in its order: inputs, state, outputs.
 
-    A NamedTuple, so it is still a tuple: `kernel.advance(k0, k1, *arrays)` keeps the flat
+    A NamedTuple, so it is still a tuple: `kernel.run_periods(k0, k1, *arrays)` keeps the flat
     arguments numba needs at the jitted boundary, while Python code reads fields by name.
     Rows are periods (n), columns axes (3) or wheels (n_wheels).
     """
@@ -171,15 +171,15 @@ class PassStepper:
         if not self.k <= k_end <= self.n:
             raise ValueError(f"k_end must be in [{self.k}, {self.n}], got {k_end}")
         self.u_ff[self.k:k_end] = u_ff[self.k:k_end]
-        kernel.advance(self.k, k_end, *self.kernel_arrays())
+        kernel.run_periods(self.k, k_end, *self.kernel_arrays())
         self.k = k_end
 
     def kernel_arrays(self) -> KernelArrays:
-        """The arrays `kernel.advance` takes after (k0, k1), in its order (`KernelArrays`).
+        """The arrays `kernel.run_periods` takes after (k0, k1), in its order (`KernelArrays`).
 
         For a caller that runs the kernel itself from its own jitted code (the per-step
         environment, where Python-level dispatch per period is what costs): it writes u_ff[k],
-        calls `kernel.advance(k, k + 1, *arrays)` and then sets `self.k = k + 1`.
+        calls `kernel.run_periods(k, k + 1, *arrays)` and then sets `self.k = k + 1`.
         """
         o = self._out
         return KernelArrays(self.reference, self.reference_velocity, self.u_ff, self.noise, self.params,
@@ -304,7 +304,7 @@ def simulate_batch(trajectory: TrajectoryLike | Sequence[TrajectoryLike],
     outs = {name: np.empty((b, periods, 3)) for name in ("true_pose", "pose", "error", "u_fb", "command")}
     outs.update({name: np.empty((b, periods, wheel_pos.shape[1])) for name in ("wheel_angle", "wheel_speed")})
     outs["saturation"] = np.empty((b, periods), dtype=np.uint8)
-    kernel.advance_batch(lengths, reference, reference_velocity, u, noise, params, wheel_pos, body, wheel,
+    kernel.run_passes(lengths, reference, reference_velocity, u, noise, params, wheel_pos, body, wheel,
                          pi_integral, outs["true_pose"], outs["pose"], outs["error"], outs["u_fb"], outs["command"],
                          outs["wheel_angle"], outs["wheel_speed"], outs["saturation"])
     results = []

@@ -46,7 +46,7 @@ class Trial:
     trajectory: TrajectoryLike
     config: SimConfig = field(default_factory=SimConfig)
     seed: int = 0
-    passes: int = 0
+    pass_count: int = 0
     """How many passes have run."""
     last: PassResult | None = None
     """The latest pass, for plots and diagnostics."""
@@ -54,12 +54,12 @@ class Trial:
     """Which `odv_env.kernel.SAT_*` limits count as saturated in the returned flag."""
 
     def __call__(self, u_ff: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        return self._ran(simulate_pass(self.trajectory, u_ff, self.config, seed=[self.seed, self.passes]))
+        return self._ran(simulate_pass(self.trajectory, u_ff, self.config, seed=[self.seed, self.pass_count]))
 
     def _ran(self, result: PassResult) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Book pass `result` as this trial's next one; its (error, u_fb, saturated)."""
         self.last = result
-        self.passes += 1
+        self.pass_count += 1
         return result.error, result.u_fb, (result.saturation & self.saturation_flags) != 0
 
 
@@ -67,7 +67,7 @@ def run_trials(trials: Sequence[Trial], u_ffs: Sequence[np.ndarray]) -> list[tup
     """The next pass of every trial at once, in one `simulate_batch` call (all cores).
 
     Exactly ``[trial(u_ff) for trial, u_ff in zip(trials, u_ffs)]`` -- the same noise, the same
-    numbers, the same bookkeeping (`passes`, `last`) -- for the trials of a batched environment.
+    numbers, the same bookkeeping (`pass_count`, `last`) -- for the trials of a batched environment.
     """
     trials = list(trials)
     if len(u_ffs) != len(trials):
@@ -75,7 +75,7 @@ def run_trials(trials: Sequence[Trial], u_ffs: Sequence[np.ndarray]) -> list[tup
     if not trials:
         return []
     results = simulate_batch([t.trajectory for t in trials], list(u_ffs), [t.config for t in trials],
-                             [[t.seed, t.passes] for t in trials])
+                             [[t.seed, t.pass_count] for t in trials])
     return [trial._ran(result) for trial, result in zip(trials, results)]
 
 
@@ -110,7 +110,7 @@ class _PassBatcher:
         self.saturation_flags = saturation_flags
         self.on_batch = on_batch
         self.active = set(range(len(self.configs)))
-        self.passes = [0] * len(self.configs)
+        self.pass_counts = [0] * len(self.configs)
         self.pending: dict[int, np.ndarray] = {}
         self.results: dict[int, PassResult] = {}
         self.error: BaseException | None = None
@@ -144,14 +144,14 @@ class _PassBatcher:
         runs = sorted(self.pending)
         try:
             results = simulate_batch(self.trajectory, np.stack([self.pending[r] for r in runs]),
-                                     [self.configs[r] for r in runs], [[self.seeds[r], self.passes[r]] for r in runs])
+                                     [self.configs[r] for r in runs], [[self.seeds[r], self.pass_counts[r]] for r in runs])
         except BaseException as exc:  # noqa: BLE001 - handed to every waiting run
             self.error = exc
             self.cond.notify_all()
             raise
         for r, result in zip(runs, results):
             self.results[r] = result
-            self.passes[r] += 1
+            self.pass_counts[r] += 1
         self.pending.clear()
         if self.on_batch is not None:
             self.on_batch(len(runs))

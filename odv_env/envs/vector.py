@@ -21,7 +21,7 @@ seeding, ``render``, ``call``/``get_attr``/``set_attr`` and the vector info conv
     one would cost a Python call each. Instead every sub-environment's pass lives in row i of
     shared, padded arrays (``PassStepper.use_arrays``; paths of different lengths are padded, each
     row keeps its own period k and length n), and one jitted call steps all N periods
-    (``_period`` of ``odv_env.envs.zpath``, i.e. ``kernel.advance`` and ``_observe``, on each row's
+    (``_period`` of ``odv_env.envs.zpath``, i.e. ``kernel.run_periods`` and ``_observe``, on each row's
     views) and gathers the step's info. The call is serial over the rows: a period is a couple of
     microseconds, and a numba prange (or a second Python thread) per step measured slower, many
     times so on a loaded machine, where waking the second thread waits for the scheduler.

@@ -161,7 +161,7 @@ def _period(k, u0, u1, u2, ref_pose, ref_vel, u_ff, noise, p, wheel_pos, body, w
     u_ff[k, 0] = u0
     u_ff[k, 1] = u1
     u_ff[k, 2] = u2
-    kernel.advance(k, k + 1, ref_pose, ref_vel, u_ff, noise, p, wheel_pos, body, wheel, pi_integral,
+    kernel.run_periods(k, k + 1, ref_pose, ref_vel, u_ff, noise, p, wheel_pos, body, wheel, pi_integral,
                    out_true, out_meas, out_error, out_u_fb, out_command, out_angle, out_speed, out_saturation)
     reward = 0.0
     for j in range(3):

@@ -15,8 +15,8 @@ The update
     projected onto the box the vehicle can realise (``odv_env.feedforward_bounds``: ±wheel speed
     limit in x and y, ± that over the farthest wheel's radius in θ); and the filter's ends pivot
     about fitted end values (``edge="fitted"``, see ``ilc.filters``). So neither an infeasible
-    start or reversal nor the sensor noise at the path's end winds the memory up (the README's
-    long-run table has the measurements that chose this combination).
+    start or reversal nor the sensor noise at the path's end winds the memory up (the long-run table
+    of docs/reproduction.md has the measurements that chose this combination).
     ``update="paper"``: the paper's unconstrained update with MATLAB's ``filtfilt`` ends
     (``edge="odd"``), as the reproduction runs it.
 

@@ -188,10 +188,10 @@ def test_ilc_batched_runs_different_paths_failed_passes_and_divergence_as_the_si
 def test_ilc_batched_refuses_a_bad_action_naming_the_sub_env_before_running_anything():
     envs = gym.make_vec(ILC, num_envs=2, vectorization_mode="vector_entry_point", iterations=2, script=ILC_PATH)
     envs.reset(seed=0)
-    passes = [env._trial.passes for env in envs.envs]
+    passes = [env._trial.pass_count for env in envs.envs]
     with pytest.raises(ValueError, match="sub-environment 1: action must be finite"):
         envs.step(np.array([[0.0, 0.0], [np.nan, 0.0]], np.float32))
-    assert [env._trial.passes for env in envs.envs] == passes
+    assert [env._trial.pass_count for env in envs.envs] == passes
     envs.close()
 
 
