@@ -10,8 +10,10 @@ scenarios and seeds.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 import scipy.stats
 from numpy.typing import ArrayLike
@@ -33,13 +35,42 @@ __all__ = [
 ]
 
 
-def _mean(e: np.ndarray) -> np.ndarray:
-    """Mean over axis 0, reduced along contiguous rows of the transpose: several times cheaper than
-    numpy's strided reduction of an (n, 3) pass (the metrics run after every trial), and no BLAS
-    call (a matrix product would wake BLAS's threads, which then fight any caller's threads)."""
-    if e.ndim == 1:
-        return e.mean()
-    return np.ascontiguousarray(e.T).mean(axis=1)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _column_metrics(e: np.ndarray) -> np.ndarray:
+    """σ, RMS and max |e| of every column of ``e`` (n, a), rows of the (3, a) result: one home of
+    the three, in two sweeps over the pass and no copies (they run after every trial). NaN and
+    inf propagate as in numpy's reductions."""
+    n, a = e.shape
+    out = np.empty((3, a))
+    for j in range(a):
+        total, largest, nan = 0.0, 0.0, False
+        for k in range(n):
+            v = e[k, j]
+            total += v
+            size = abs(v)
+            if size > largest:
+                largest = size
+            elif size != size:
+                nan = True
+        mean = total / n
+        squares, deviations = 0.0, 0.0
+        for k in range(n):
+            v = e[k, j]
+            squares += v * v
+            deviations += (v - mean) * (v - mean)
+        out[0, j] = math.sqrt(deviations / n)
+        out[1, j] = math.sqrt(squares / n)
+        out[2, j] = math.nan if nan else largest
+    return out
+
+
+def _metrics(error: ArrayLike) -> np.ndarray | None:
+    """:func:`_column_metrics` of a (n,) or (n, a) error, shaped (3,) or (3, a); None for other shapes."""
+    e = as_signal(error, "error")
+    if e.ndim > 2 or e.shape[0] == 0:
+        return None
+    out = _column_metrics(e.reshape(e.shape[0], -1))
+    return out[:, 0] if e.ndim == 1 else out
 
 
 def sigma(error: ArrayLike) -> np.ndarray:
@@ -47,27 +78,20 @@ def sigma(error: ArrayLike) -> np.ndarray:
 
     Population form (ddof = 0); on a 3001-sample pass the difference to ddof = 1 is 0.02 %.
     """
-    e = as_signal(error, "error")
-    if e.ndim > 2 or e.shape[0] == 0:
-        return np.std(e, axis=0)
-    d = e - _mean(e)
-    return np.sqrt(_mean(d * d))
+    m = _metrics(error)
+    return np.std(as_signal(error, "error"), axis=0) if m is None else m[0]
 
 
 def rms(error: ArrayLike) -> np.ndarray:
     """Root mean square of the error over the pass, per axis (includes any mean offset, unlike σ)."""
-    e = as_signal(error, "error")
-    if e.ndim > 2 or e.shape[0] == 0:
-        return np.sqrt(np.mean(e**2, axis=0))
-    return np.sqrt(_mean(e * e))
+    m = _metrics(error)
+    return np.sqrt(np.mean(as_signal(error, "error") ** 2, axis=0)) if m is None else m[1]
 
 
 def max_abs(error: ArrayLike) -> np.ndarray:
     """Largest |error| over the pass, per axis."""
-    e = np.abs(as_signal(error, "error"))
-    if e.ndim == 2:
-        return np.array(e.T, order="C").max(axis=1)  # along contiguous rows: 10x cheaper than axis 0
-    return np.max(e, axis=0)
+    m = _metrics(error)
+    return np.max(np.abs(as_signal(error, "error")), axis=0) if m is None else m[2]
 
 
 @dataclass(frozen=True, eq=False)
@@ -84,16 +108,11 @@ def pass_metrics(error: ArrayLike) -> PassMetrics:
 
     An exploding pass gives inf (or NaN) quietly: that is a divergence for the caller to see, not a
     warning to print."""
-    e = as_signal(error, "error")
+    m = _metrics(error)
+    if m is not None:
+        return PassMetrics(sigma=m[0], rms=m[1], max_abs=m[2])
     with np.errstate(over="ignore", invalid="ignore"):
-        if e.ndim != 2 or e.shape[0] == 0:
-            return PassMetrics(sigma=sigma(e), rms=rms(e), max_abs=max_abs(e))
-        # the three from one contiguous transpose (after every trial: the per-call cost matters)
-        rows = np.ascontiguousarray(e.T)
-        mean = rows.mean(axis=1)
-        d = rows - mean[:, None]
-        return PassMetrics(sigma=np.sqrt((d * d).mean(axis=1)), rms=np.sqrt((rows * rows).mean(axis=1)),
-                           max_abs=np.abs(rows).max(axis=1))
+        return PassMetrics(sigma=sigma(error), rms=rms(error), max_abs=max_abs(error))
 
 
 def _curve(curve: ArrayLike) -> np.ndarray:
