@@ -2,8 +2,9 @@
 # Set-up and entry point: `bash run.sh main` runs the main job (the paper reproduction, then
 # benchmark v2 on the shipped policies and tuned rules, every track at the main size: 6 scenarios
 # per track, no oracle; `bash run.sh main --quick` runs the benchmark's --quick variant instead; any
-# other arguments go to `odv-ilc benchmark`), `bash run.sh test` the tests. The full protocol's
-# benchmark (docs/benchmark/) is `odv-ilc benchmark --out docs/benchmark`.
+# other arguments go to `odv-ilc benchmark`), `bash run.sh test` the linters (ruff, mypy), the
+# documentation build (mkdocs --strict) and the tests. The full protocol's benchmark
+# (docs/benchmark/) is `odv-ilc benchmark --out docs/benchmark`.
 # Either one creates the virtual environment (.venv, or $VENV) and installs the project into it
 # the first time (torch's CPU wheel first, so that pip does not pick a multi-GB CUDA build).
 set -euo pipefail
@@ -31,6 +32,10 @@ case "$job" in
     odv-ilc benchmark --out results/benchmark "$@"
     ;;
   test)
+    # The linters and the documentation first (seconds), then the tests (minutes).
+    ruff check
+    mypy
+    NO_MKDOCS_2_WARNING=1 mkdocs build --strict --quiet --site-dir "${TMPDIR:-/tmp}/odv-ilc-site"
     python -m pytest -q "$@"
     ;;
   *)

@@ -102,10 +102,9 @@ def cmd_sensitivity(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    import os
+    from .threads import pin_threads
 
-    for variable in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(variable, "1")  # before numpy loads: the envs are the parallelism
+    pin_threads(numba=False)  # before numpy loads: the envs are the parallelism
     from .train import TrainConfig, read_run_config, resume_config, train
 
     given = {field: getattr(args, option) for option, field in TRAIN_SETTINGS.items()}
@@ -344,7 +343,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--vec-env", choices=("batched", "subproc", "dummy"), default=None,
                    help="batched: the native vector env on all cores (the default for ODV-ZPath-v0); subproc: a "
                         "process per env; dummy: one after another (the default for ODV-ZPathILC-v0: fastest there, "
-                        "see the README's Speed section)")
+                        "see the Speed guide, docs/speed.md)")
     p.add_argument("--json", action="store_true")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr (--json implies it)")
     p.set_defaults(handler=cmd_train)

@@ -4,7 +4,7 @@ The feedforward of the next trial is built from the last trial's feedback throug
 symmetrical double integration (eq. (1)/(4)), ``u_ff' = u_ff + γ·advance(LSI²(u_fb))``; this package
 holds the pieces to run, analyse and tune that on any plant given as a "run one trial" callable.
 
-Modules:
+The modules:
     filters    eq. (4) ``lsi2``, the paper's ``boxcar_filtfilt``, ``local_integration``, ``advance``,
                the responses ``H`` (eq. (8)), ``H_single`` (Remark 3.1) and their exact discrete forms.
     laws       update laws as frozen value types: ``LSI2``, ``PType`` (eq. (3)), ``SingleIntegration``,
@@ -14,8 +14,9 @@ Modules:
                ratio (``estimate_G_c``) or a causal FIR model (``identify_impulse_response``).
     constraints  constrained learning: ``Bounds`` (or any projector) and ``Constrained(law, ...)``,
                whose update stays feasible and may skip masked (saturated) samples.
-    schedules  ``Settings`` and the ``Schedule`` rules: ``ConstantRule``, ``PaperRule``,
-               ``AdaptiveRule``, ``DesignRule``.
+    settings   ``Settings``: one update's (γ, T_L, advance, filter, passes, edge), per axis.
+    history    ``IterationRecord`` (one trial) and ``History`` (a run's records).
+    schedules  the ``Schedule`` rules: ``ConstantRule``, ``PaperRule``, ``AdaptiveRule``, ``DesignRule``.
     driver     the one learning step ``Learner.step(history, trial, settings)`` (law, constraint,
                mask, ``Divergence`` rule) and ``run(trial, schedule, iterations, ...) -> History``.
     metrics    σ / RMS / max|e| per pass; AUC, iterations-to-half, divergence per learning curve:
@@ -44,7 +45,7 @@ from .design import (
     t_l_from_bandwidth,
 )
 from .constraints import Bounds, Constrained
-from .driver import Divergence, History, IterationRecord, Learner, TrialFunction, next_feedforwards, run
+from .driver import Divergence, Learner, TrialFunction, next_feedforwards, run
 from .filters import (
     H,
     H_single,
@@ -74,7 +75,9 @@ from .metrics import (
     rms,
     sigma,
 )
-from .schedules import AdaptiveRule, ConstantRule, DesignRule, PaperRule, Schedule, Settings
+from .history import History, IterationRecord
+from .schedules import AdaptiveRule, ConstantRule, DesignRule, PaperRule, Schedule
+from .settings import Settings
 
 __all__ = [
     # filters

@@ -9,6 +9,7 @@ numbers whatever the interface.
 
 from __future__ import annotations
 
+import functools
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import NamedTuple, Protocol, Sequence
@@ -33,7 +34,7 @@ class TrajectoryLike(Protocol):
 class PassResult:
     """Signals of one pass, row k at t[k]. Orientation in radians; `error` is what an operator sees.
 
-    error = reference - measured pose (orientation wrapped); true_error = reference - true pose;
+    error = reference - measured pose (orientation wrapped; the true pose is `true_pose`);
     u_fb = the PI output (the signal the ILC learns from); command = u_fb + u_ff (+ reference
     velocity with the computed-torque feedforward), inertial (m/s, m/s, rad/s);
     wheel_angle (rad) and wheel_speed (m/s at the rim): (n, n_wheels); saturation (n,) uint8: the
@@ -56,12 +57,6 @@ class PassResult:
     def saturated(self) -> np.ndarray:
         """(n,) bool: period k met an actuator limit (wheel speed, drive motor or friction ellipse)."""
         return self.saturation != 0
-
-    @property
-    def true_error(self) -> np.ndarray:
-        e = self.reference - self.true_pose
-        e[:, 2] = np.angle(np.exp(1j * e[:, 2]))
-        return e
 
     def sigma(self) -> dict[str, float]:
         """Table 1's figure: the standard deviation of each error over the pass (theta in degrees)."""
@@ -108,9 +103,9 @@ def _initial_state(start_pose: np.ndarray, n_wheels: int) -> tuple[np.ndarray, n
 
 
 class KernelArrays(NamedTuple):
-    """The arrays `kernel.advance` takes after (k0, k1), in its order: inputs, state, outputs.
+    """The arrays `kernel.run_periods` takes after (k0, k1), in its order: inputs, state, outputs.
 
-    A NamedTuple, so it is still a tuple: `kernel.advance(k0, k1, *arrays)` keeps the flat
+    A NamedTuple, so it is still a tuple: `kernel.run_periods(k0, k1, *arrays)` keeps the flat
     arguments numba needs at the jitted boundary, while Python code reads fields by name.
     Rows are periods (n), columns axes (3) or wheels (n_wheels).
     """
@@ -176,15 +171,15 @@ class PassStepper:
         if not self.k <= k_end <= self.n:
             raise ValueError(f"k_end must be in [{self.k}, {self.n}], got {k_end}")
         self.u_ff[self.k:k_end] = u_ff[self.k:k_end]
-        kernel.advance(self.k, k_end, *self.kernel_arrays())
+        kernel.run_periods(self.k, k_end, *self.kernel_arrays())
         self.k = k_end
 
     def kernel_arrays(self) -> KernelArrays:
-        """The arrays `kernel.advance` takes after (k0, k1), in its order (`KernelArrays`).
+        """The arrays `kernel.run_periods` takes after (k0, k1), in its order (`KernelArrays`).
 
         For a caller that runs the kernel itself from its own jitted code (the per-step
         environment, where Python-level dispatch per period is what costs): it writes u_ff[k],
-        calls `kernel.advance(k, k + 1, *arrays)` and then sets `self.k = k + 1`.
+        calls `kernel.run_periods(k, k + 1, *arrays)` and then sets `self.k = k + 1`.
         """
         o = self._out
         return KernelArrays(self.reference, self.reference_velocity, self.u_ff, self.noise, self.params,
@@ -244,6 +239,12 @@ def simulate_pass(trajectory: TrajectoryLike, u_ff: np.ndarray | None = None, co
     return stepper.result()
 
 
+@functools.lru_cache(maxsize=4)
+def _noise_pool(threads: int) -> ThreadPoolExecutor:
+    """A lasting pool for the noise draws (one made per batch cost more than a draw)."""
+    return ThreadPoolExecutor(max_workers=threads, thread_name_prefix="odv-noise")
+
+
 def simulate_batch(trajectory: TrajectoryLike | Sequence[TrajectoryLike],
                    u_ff: np.ndarray | Sequence[np.ndarray] | None = None,
                    configs: SimConfig | Sequence[SimConfig] | None = None,
@@ -283,25 +284,27 @@ def simulate_batch(trajectory: TrajectoryLike | Sequence[TrajectoryLike],
         u[i, :m] = _check_inputs(tr, None if u_ff is None else u_ff[i])
         reference[i, :m] = tr.pose
         reference_velocity[i, :m] = tr.velocity
-    packed: dict[tuple[int, float], tuple[np.ndarray, np.ndarray]] = {}  # a config repeated is packed once
-    for c, dt in zip(configs, dts):
-        packed.setdefault((id(c), dt), kernel.pack_params(c, dt))
-    keys = [(id(c), dt) for c, dt in zip(configs, dts)]
-    if len({packed[k][1].shape for k in keys}) > 1:
+    packed = [kernel.pack_params(c, dt) for c, dt in zip(configs, dts)]
+    if len({w.shape for _, w in packed}) > 1:
         raise ValueError("all configs in a batch must have the same number of wheels")
-    params = np.stack([packed[k][0] for k in keys])
-    wheel_pos = np.stack([packed[k][1] for k in keys])
+    params = np.stack([p for p, _ in packed])
+    wheel_pos = np.stack([w for _, w in packed])
     # Drawing the noise is a tenth of a pass; numpy's generators release the GIL, so draw on all cores.
     noise = np.zeros((b, periods, 3))
-    with ThreadPoolExecutor(max_workers=numba.get_num_threads()) as pool:
-        list(pool.map(lambda i: _noise(configs[i], int(lengths[i]), dts[i], seeds[i], noise[i, :lengths[i]]),
-                      range(b)))
+    threads = numba.get_num_threads()
+    draws = [lambda i=i: _noise(configs[i], int(lengths[i]), dts[i], seeds[i], noise[i, :lengths[i]]) for i in range(b)]
+    if threads > 1 and b > 1:
+        list(_noise_pool(threads).map(lambda draw: draw(), draws))
+    else:
+        for draw in draws:
+            draw()
     starts = [_initial_state(reference[i, 0], wheel_pos.shape[1]) for i in range(b)]
     body, wheel, pi_integral = (np.ascontiguousarray(np.stack([s[j] for s in starts])) for j in range(3))
-    outs = {name: np.zeros((b, periods, 3)) for name in ("true_pose", "pose", "error", "u_fb", "command")}
-    outs.update({name: np.zeros((b, periods, wheel_pos.shape[1])) for name in ("wheel_angle", "wheel_speed")})
-    outs["saturation"] = np.zeros((b, periods), dtype=np.uint8)
-    kernel.advance_batch(lengths, reference, reference_velocity, u, noise, params, wheel_pos, body, wheel,
+    # every row the kernel runs is written before it is read; the padding of shorter paths is never read
+    outs = {name: np.empty((b, periods, 3)) for name in ("true_pose", "pose", "error", "u_fb", "command")}
+    outs.update({name: np.empty((b, periods, wheel_pos.shape[1])) for name in ("wheel_angle", "wheel_speed")})
+    outs["saturation"] = np.empty((b, periods), dtype=np.uint8)
+    kernel.run_passes(lengths, reference, reference_velocity, u, noise, params, wheel_pos, body, wheel,
                          pi_integral, outs["true_pose"], outs["pose"], outs["error"], outs["u_fb"], outs["command"],
                          outs["wheel_angle"], outs["wheel_speed"], outs["saturation"])
     results = []
