@@ -99,7 +99,7 @@ def draw(document: dict[str, Any], episodes: Sequence[TrackEpisode], out: Path) 
     fig, axes = plt.subplots(2, len(tracks), figsize=(4.2 * len(tracks), 5.6), squeeze=False)
     for j, track in enumerate(tracks):
         eps = grouped[track].get(default, [])
-        for seed in sorted({e.training_seed for e in eps}):
+        for seed in sorted({e.training_seed for e in eps if e.training_seed is not None}):
             mine = [e for e in eps if e.training_seed == seed]
             k = max(len(e.settings) for e in mine)
             for row, key in enumerate(("gamma", "t_l")):

@@ -516,8 +516,6 @@ def train(config: TrainConfig, resume: bool = False, progress_bar: bool = True, 
     callbacks, run after the checkpoint and evaluation ones (a Ray Tune trial reports its
     evaluations through one, see `baselines.sweep`).
     """
-    from stable_baselines3.common.utils import set_random_seed
-    from stable_baselines3.common.vec_env import VecNormalize
 
     from odv_env.splits import sealed
 

@@ -87,17 +87,17 @@ def tune_family(family: str, track: str, budget: int = BUDGET_EPISODES, train_sc
     differential_evolution(objective, f.bounds, maxiter=maxiter, popsize=popsize, seed=DE_SEED, polish=False,
                            init="sobol" if (popsize * dim) & (popsize * dim - 1) == 0 else "latinhypercube",
                            tol=0.0, integrality=integrality, updating="immediate")
-    finalists = []
+    finalists: list[tuple[float, tuple[float, ...]]] = []
     for value, x in sorted(seen):
         if all(np.linalg.norm(np.subtract(x, y)) > 1e-6 for _, y in finalists):
             finalists.append((value, x))
         if len(finalists) == FINALISTS:
             break
-    picked = []
+    picked: list[dict[str, Any]] = []
     for train_value, x in finalists:
         valid = _score(family, np.array(x), track, "validation", validation_scenarios, VALIDATION_SEED)
         picked.append({"x": list(x), "train_score": train_value, "validation_score": valid})
-    best = min(picked, key=lambda p: p["validation_score"])
+    best = min(picked, key=lambda p: float(p["validation_score"]))
     edges = on_bound(family, best["x"])
     result = {"family": family, "track": track, "params": f.params(best["x"]), "x": best["x"],
               "train_score": best["train_score"], "validation_score": best["validation_score"],
@@ -119,10 +119,11 @@ def tune_norm_optimal(log: Callable[[str], Any] | None = None) -> dict[str, Any]
     n = max(NORM_OPTIMAL_BUDGET // len(grid), 1)
     scores = [(_score("norm-optimal", np.array([g]), "short", "train", n, TRAIN_SEED), float(g)) for g in grid]
     finalists = sorted(scores)[:2]
-    picked = [{"x": [g], "train_score": v,
-               "validation_score": _score("norm-optimal", np.array([g]), "short", "validation", 4, VALIDATION_SEED)}
-              for v, g in finalists]
-    best = min(picked, key=lambda p: p["validation_score"])
+    picked: list[dict[str, Any]] = [
+        {"x": [g], "train_score": v,
+         "validation_score": _score("norm-optimal", np.array([g]), "short", "validation", 4, VALIDATION_SEED)}
+        for v, g in finalists]
+    best = min(picked, key=lambda p: float(p["validation_score"]))
     result = {"family": "norm-optimal", "track": "short", "params": FAMILIES["norm-optimal"].params(best["x"]),
               "x": best["x"], "train_score": best["train_score"], "validation_score": best["validation_score"],
               "finalists": picked, "train_episodes": len(grid) * n, "validation_episodes": 8,
