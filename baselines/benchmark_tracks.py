@@ -81,6 +81,12 @@ def policy_runs(config: TrackBenchmarkConfig) -> dict[str, list[Path]]:
     there is none."""
     found = {}
     for variant in config.variants:
+        for folder in sorted((config.policies / variant).glob("seed*")):
+            if not (folder / "policy.json").is_file() and any((folder / n).exists() for n in ("model.zip",
+                                                                                          "vecnormalize.pkl")):
+                raise ValueError(f"{folder} holds a stable-baselines3 pickle run (model.zip, vecnormalize.pkl); the "
+                                 "track benchmark reads safe policy folders only (loading a pickle runs its code): "
+                                 f"`odv-ilc convert {folder} --trust-pickle` converts a run you trust")
         runs = sorted((p for p in (config.policies / variant).glob("seed*") if (p / "policy.json").is_file()),
                       key=lambda p: int(p.name[4:]) if p.name[4:].isdigit() else 0)
         if config.max_seeds is not None:

@@ -9,7 +9,8 @@ one of two kinds:
            zoo-format hyperparameters (`baselines/hyperparams/<algo>.yml`), `num_samples` trials.
 
 Every training trial reports to Tune as it trains: every `evaluation.every` steps a stable-baselines3
-callback evaluates the live policy on `evaluation.episodes` episodes of `evaluation.split` and calls
+callback evaluates the live policy on `evaluation.episodes` episodes of `evaluation.periodic_split`
+(`validation` by default; never `test`, which training seals) and calls
 `ray.tune.report` with the benchmark's metrics (`auc`, `final_sigma`, `diverged_share`,
 `timesteps_total`). At the end each trial is evaluated exactly as `odv-ilc benchmark` evaluates a
 tuner (scenarios 0..S-1 of each split, reset seeds `evaluation.seed + e`, K iterations) and reports
@@ -157,7 +158,8 @@ def _train_cell(cell: dict[str, Any], config: SweepConfig, folder: Path, report:
 
     def evaluate_model(model: Any) -> dict[str, float]:
         tuner = _live_tuner(model, cell["tuner"], env_kwargs)
-        return _metrics(evaluate(tuner, ev.split, ev.episodes, ev.seed, ev.iterations, workers=1), ev.iterations)
+        return _metrics(evaluate(tuner, ev.periodic_split, ev.episodes, ev.seed, ev.iterations, workers=1),
+                        ev.iterations)
 
     # A trial that Tune restarts (after an interruption, or on another node after its own was lost)
     # continues from its run's newest readable checkpoint instead of training from scratch; an

@@ -25,7 +25,7 @@ INSTALL_HINT = ('Ray is an optional extra: pip install ".[ray]" (in the reposito
                 'or pip install "ray[tune]" optuna')
 RULE_TUNERS = ("pi-only", "pi-ff") + benchmark.RULES
 """The rule-based rows of the benchmark, in its order."""
-SPLITS = ("test", "paper", "train")
+SPLITS = ("test", "paper", "train", "validation")
 DOMAINS = ("uniform", "loguniform", "choice", "randint", "lograndint")
 SEARCH_METRIC, SEARCH_MODE = "auc", "min"
 LOCAL_ONLY_KEYS = ("num_cpus", "resources", "max_failures")
@@ -67,7 +67,10 @@ class Evaluation:
     every: int = 2000
     """Report to Tune every this many environment steps of training."""
     episodes: int = 5
-    """Episodes of each periodic evaluation (scenarios 0..episodes-1 of `split`)."""
+    """Episodes of each periodic evaluation (scenarios 0..episodes-1 of `periodic_split`)."""
+    periodic_split: str = "validation"
+    """The split of the evaluations while a trial trains: never `test`, which training seals
+    (benchmark protocol v2, ``odv_env.splits.sealed``)."""
     split: str = "test"
     """The split of the reported metric (the search's objective)."""
 
@@ -131,6 +134,9 @@ class SweepConfig:
         ev = self.evaluation
         if not ev.splits or set(ev.splits) - set(SPLITS):
             raise SweepError(f"evaluation.splits must name some of {SPLITS}, got {ev.splits}")
+        if ev.periodic_split not in SPLITS or ev.periodic_split == "test":
+            raise SweepError(f"evaluation.periodic_split must be one of {SPLITS} other than test (training seals it), "
+                             f"got {ev.periodic_split!r}")
         if ev.split not in ev.splits:
             raise SweepError(f"evaluation.split {ev.split!r} must be one of evaluation.splits {sorted(ev.splits)}")
         for what, value in (("evaluation.iterations", ev.iterations), ("evaluation.every", ev.every),

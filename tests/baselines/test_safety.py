@@ -73,9 +73,10 @@ def test_evaluate_refuses_a_crafted_folder_and_its_payload_does_not_run(tmp_path
 
 def test_benchmark_refuses_a_crafted_policies_folder_before_running_anything(tmp_path, capsys):
     marker = tmp_path / "pwned"
-    crafted_sb3_run(tmp_path / "policies" / "ppo" / "seed0", marker)
+    crafted_sb3_run(tmp_path / "policies" / "ppo-shared" / "seed0", marker)
     code = cli.main(["benchmark", "--quick", "--policies", str(tmp_path / "policies"), "--out", str(tmp_path / "b")])
-    assert code == 2 and not marker.exists() and "--trust-pickle" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert code == 2 and not marker.exists() and "--trust-pickle" in err and "convert" in err
     assert not (tmp_path / "b").exists()  # refused before the rules ran
 
 
@@ -157,7 +158,9 @@ def test_the_shipped_policies_are_in_the_safe_format_and_load():
     for run in runs:
         tuner = tuners.PolicyTuner.load(run)
         assert tuner.name == "rl-ppo" and tuner.normalizer is not None
-        expected = selection.variant_env_kwargs(run.parent.name.removeprefix("ppo-").removesuffix("-fine"))
+        # best/ (the checkpoint chosen on validation) carries the validation env's kwargs: the action
+        # map (ranges, layout, centre) is the training env's
+        expected = selection.variant_env_kwargs(run.parent.name.removeprefix("ppo-").removesuffix("-fine"), "validation")
         assert tuner.env_kwargs == {k: v for k, v in expected.items() if k != "split"}
 
 
