@@ -1,17 +1,17 @@
 #!/usr/bin/env bash
 # Train the shipped learned tuners of benchmark protocol v2 (docs/benchmark/protocol.md): PPO on
-# ODV-ZPathILCTrack-v0, variants `shared` and `per-axis`, training seeds 0..4, with the
-# hyperparameters of baselines/hyperparams/ppo.yml (ODV-ZPathILCTrack-v0 entry). The two variants
+# ODV-ZPathILCTrack-v0, variants `shared`, `per-axis` and `shared-fine`, training seeds 0..4, with the
+# hyperparameters of baselines/hyperparams/ppo.yml (ODV-ZPathILCTrack-v0 entry). The variants
 # train side by side (one process each; `nice`). Each run keeps the checkpoint chosen on
 # `validation` (best/); that policy, its statistics, config, summary and eval.json go to
 # baselines/policies/ppo-<variant>/seed<k>/ (checkpoints and TensorBoard logs stay in runs/).
 # A name with the suffix -fine (e.g. shared-fine) trains that variant with ppo-fine.yml's
 # hyperparameters (the second round, protocol Deviations) into ppo-<variant>-fine/.
-# Usage: bash scripts/train_policies.sh [variant ...]    (default: shared per-axis)
+# Usage: bash scripts/train_policies.sh [variant ...]    (default: shared per-axis shared-fine)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 variants=("$@")
-[ ${#variants[@]} -gt 0 ] || variants=(shared per-axis)
+[ ${#variants[@]} -gt 0 ] || variants=(shared per-axis shared-fine)
 STEPS="${STEPS:-12000}"
 lane() {
   local variant="$1" action="$1" hp=()
