@@ -359,7 +359,9 @@ def test_random_scripts_are_continuous_and_end_where_they_say(commands):
     try:
         tr = trajectory(commands, dt=0.01, max_steps=200_000)
     except ZCommandError as error:
-        assert "goes nowhere" in error.problem or "zero radius" in error.problem
+        # the refusals a valid command list may meet: a degenerate command, or a path longer than
+        # max_steps (slow speeds over long arcs: 0.2 m/s round a 28 m radius through 400 degrees)
+        assert any(why in error.problem for why in ("goes nowhere", "zero radius", "exceed max_steps")), error
         return
     steps = np.diff(np.append(tr.segment_starts, tr.n - 1))
     assert np.all(steps >= 1) and tr.segment_starts[0] == 0
