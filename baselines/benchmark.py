@@ -7,7 +7,7 @@ P episodes of fresh sensor noise), every tuner on the same scenarios and noise:
   pi-ff          PI with the computed-torque feedforward, no learning
   paper          the paper's fixed rule          adaptive   the paper's heuristics (end of Sec. 3)
   design         the design procedure (Sec. 3)   best-constant  best constant (γ, T_L) on `train`
-  p-type         the plain update (eq. 3)        rl-<algo>  learned tuners, one model per training seed
+  plain-update   the plain update (eq. 3)        rl-<algo>  learned tuners, one model per training seed
 
 Metrics (see `baselines.evaluate`): final_sigma, auc, iterations_to_half (mean, 95 % CI) and
 diverged_share. A rule's interval is over scenarios; a learned tuner's is over training seeds (the
@@ -40,7 +40,7 @@ from .parallel import map_ordered, progress, ticker
 from .tuners import PolicyTuner, make_schedule_tuner
 
 POLICIES_DIR = Path(__file__).parent / "policies"
-RULES = ("paper", "adaptive", "design", "best-constant", "p-type")
+RULES = ("paper", "adaptive", "design", "best-constant", "plain-update")
 METRICS = ("final_sigma", "auc", "iterations_to_half")
 
 

@@ -350,7 +350,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = add("evaluate", help="evaluate one tuner on a split")
     p.add_argument("--tuner", required=True,
-                   help="paper, adaptive, design, p-type, constant:GAMMA,T_L, best-constant, or a policy folder")
+                   help="paper, adaptive, design, plain-update, constant:GAMMA,T_L, best-constant, or a policy folder")
     p.add_argument("--split", default="test", choices=("paper", "train", "test"))
     p.add_argument("--env", default=None, help=ENV_HELP + "; --split is then not used")
     p.add_argument("--episodes", type=_count, default=20)

@@ -26,11 +26,8 @@ run loses only the steps since its last checkpoint.
 
 from __future__ import annotations
 
-import ast
-import json
 import os
 import platform
-import shutil
 import signal
 import sys
 import time
@@ -40,65 +37,20 @@ from typing import Any, Sequence
 
 import gymnasium as gym
 import numpy as np
-import yaml
 
 from . import policy_io, training_state
-from .io import atomic_folder, read_json, remove_stale_temp_files, write_json
+from .io import atomic_folder, read_json, write_json
+from .runs import (  # noqa: F401  (re-exported: the run-folder API was train's)
+    CHANGEABLE_ON_RESUME, CHECKPOINTS, FLAGS, IDENTITY_KEYS, RunFolderError, _plain, check_same_run,
+    checkpoint_folders, latest_checkpoint, prepare_run_folder, read_run_config, save_checkpoint,
+)
 from .threads import pin_threads, pin_torch_threads
+from .zoo import HYPERPARAMS_DIR, ZOO_KEYS, _python_literal, algorithms, load_hyperparams  # noqa: F401  (re-exported)
 
-HYPERPARAMS_DIR = Path(__file__).parent / "hyperparams"
 LEARNED_ACTION_RANGES = {"gamma_range": (0.0, 2.0 ** 0.5), "t_l_range": (0.1, 1.0)}
 """The learned tuners' action ranges: γ in [0, √2] (the paper's bound, eq. (18)) and T_L in
 [0.1, 1] s (eq. (14) rules out T_L = 0); both hold the paper's settings. Why they are narrower than
 the environment's defaults is in the CHANGELOG and the tuning guide."""
-ZOO_KEYS = ("n_envs", "n_timesteps", "policy", "normalize", "policy_kwargs", "env_wrapper", "frame_stack",
-            "callback", "normalize_kwargs")
-
-
-def algorithms() -> dict[str, type]:
-    """The algorithms `train` knows: stable-baselines3's, plus sb3-contrib's when it is installed."""
-    import stable_baselines3 as sb3
-
-    algos: dict[str, type] = {"ppo": sb3.PPO, "sac": sb3.SAC, "a2c": sb3.A2C, "td3": sb3.TD3, "ddpg": sb3.DDPG}
-    try:
-        import sb3_contrib
-
-        algos.update({"tqc": sb3_contrib.TQC, "trpo": sb3_contrib.TRPO, "ars": sb3_contrib.ARS})
-    except ImportError:
-        pass
-    return algos
-
-
-def load_hyperparams(algo: str, env_id: str, path: str | os.PathLike | None = None) -> dict[str, Any]:
-    """The zoo-format entry for `env_id` in `<algo>.yml` (or the file given)."""
-    file = Path(path) if path else HYPERPARAMS_DIR / f"{algo}.yml"
-    if not file.is_file():
-        raise FileNotFoundError(2, f"no hyperparameter file {file} (expected zoo-format YAML keyed by env id)",
-                                str(file))
-    try:
-        entries = yaml.safe_load(file.read_text()) or {}
-    except yaml.YAMLError as exc:
-        raise ValueError(f"{file} is not valid YAML ({' '.join(str(exc).split())})") from None
-    key = env_id.split(":")[-1]
-    if not isinstance(entries, dict) or not isinstance(entries.get(key), dict):
-        known = sorted(entries) if isinstance(entries, dict) else []
-        raise ValueError(f"{file} has no entry for {key!r}; it has {known}")
-    return dict(entries[key])
-
-
-def _python_literal(text: Any, what: str) -> Any:
-    """The zoo writes dicts such as policy_kwargs as Python expressions; evaluate them safely."""
-    if not isinstance(text, str):
-        return text
-    tree = ast.parse(text, mode="eval")
-    if isinstance(tree.body, ast.Call) and getattr(tree.body.func, "id", None) == "dict" and not tree.body.args:
-        return {kw.arg: ast.literal_eval(kw.value) for kw in tree.body.keywords}
-    try:
-        return ast.literal_eval(tree.body)
-    except ValueError as exc:
-        raise ValueError(f"{what} must be a literal or dict(...) of literals, got {text!r}") from exc
-
-
 @dataclass
 class TrainConfig:
     """Everything that decides a training run (written to config.json)."""
@@ -224,103 +176,6 @@ def make_vec_env(env_id: str, n_envs: int, seed: int, env_kwargs: dict[str, Any]
 # ------------------------------------------------------------------------------------- run folders
 
 
-class RunFolderError(ValueError):
-    """A run folder that cannot be used as asked (it would lose data, or contradicts the run)."""
-
-
-IDENTITY_KEYS = ("algo", "env_id", "seed", "n_envs", "hyperparams", "env_kwargs", "eval_env_kwargs")
-"""What makes a run the run it is: resuming with other values would train something else."""
-FLAGS = {"algo": "--algo", "env_id": "--env", "seed": "--seed", "n_envs": "--n-envs", "hyperparams": "--hyperparams",
-         "hyperparams_file": "--hyperparams", "env_kwargs": "env_kwargs", "eval_env_kwargs": "eval_env_kwargs"}
-CHECKPOINTS = "checkpoints"
-
-
-def _plain(value: Any) -> Any:
-    """JSON-normalised (tuples as lists), to compare a config with the stored one."""
-    return json.loads(json.dumps(value))
-
-
-def read_run_config(out: str | os.PathLike) -> dict[str, Any] | None:
-    """The config.json of the run in `out`, or None when `out` holds no run (no config.json, or
-    one that is not a run's)."""
-    path = Path(out) / "config.json"
-    if not path.is_file():
-        return None
-    try:
-        stored = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
-        return None
-    if not isinstance(stored, dict) or not {"algo", "env_id", "hyperparams"} <= set(stored):
-        return None
-    return stored
-
-
-def _describe_run(out: Path, stored: dict[str, Any]) -> str:
-    latest = latest_checkpoint(out)
-    steps = f", {latest['num_timesteps']} steps checkpointed" if latest else ", no checkpoint yet"
-    return f"a {stored['algo']} run (seed {stored.get('seed')}{steps})"
-
-
-def _clean_leftovers(out: Path) -> None:
-    removed = remove_stale_temp_files(out, recursive=True)
-    if removed:
-        print(f"train: removed {len(removed)} temporary file(s) left by an interrupted write in {out}",
-              file=sys.stderr)
-
-
-def prepare_run_folder(out: str | os.PathLike, resume: bool = False, overwrite: bool = False
-                       ) -> dict[str, Any] | None:
-    """Check what `out` holds against what was asked, before anything is written.
-
-    Returns the stored config when `resume` continues the run there, None when the run starts
-    afresh (in a missing or empty folder, or in a run folder that `overwrite` has just emptied).
-    Raises RunFolderError where going on would lose data: a fresh run into a run folder (without
-    `overwrite`), or any run into a folder that holds something else."""
-    out = Path(out)
-    if resume and overwrite:
-        raise RunFolderError("--resume continues a run and --overwrite replaces it: choose one")
-    if out.exists() and not out.is_dir():
-        raise RunFolderError(f"{out} is a file, not a run folder")
-    _clean_leftovers(out)
-    entries = sorted(out.iterdir()) if out.is_dir() else []
-    if not entries:
-        if resume:
-            print(f"train: nothing to resume in {out}; starting afresh", file=sys.stderr)
-        return None
-    stored = read_run_config(out)
-    if stored is None:
-        names = ", ".join(p.name for p in entries[:5]) + (", ..." if len(entries) > 5 else "")
-        raise RunFolderError(f"{out} is not empty and holds no training run ({names}); train into a new or empty "
-                             f"folder (nothing in {out} was changed)")
-    if resume:
-        return stored
-    if not overwrite:
-        raise RunFolderError(f"{out} holds {_describe_run(out, stored)}: --resume continues it, --overwrite "
-                             "replaces it")
-    print(f"train: --overwrite: removing {_describe_run(out, stored)} from {out}", file=sys.stderr)
-    for entry in entries:
-        if entry.is_dir() and not entry.is_symlink():
-            shutil.rmtree(entry)
-        else:
-            entry.unlink()
-    return None
-
-
-def check_same_run(config: "TrainConfig", stored: dict[str, Any], out: Path) -> None:
-    """Refuse to resume `stored` with a config that would train something else."""
-    for key in IDENTITY_KEYS:
-        if key in stored and _plain(getattr(config, key)) != _plain(stored[key]):
-            shown = "different values" if key in ("hyperparams", "env_kwargs", "eval_env_kwargs") else \
-                f"{getattr(config, key)!r}"
-            raise RunFolderError(f"{out} holds a run with {key} = {stored[key]!r}; resuming it with {FLAGS[key]} "
-                                 f"{shown} would train something else (resume reads the run's config.json: leave the "
-                                 "option out, or --overwrite to start afresh)")
-
-
-CHANGEABLE_ON_RESUME = ("total_timesteps", "vec_env", "eval_freq", "n_eval_episodes", "checkpoint_freq")
-"""Settings a resumed run may change: how long and how it runs, not what it trains."""
-
-
 def resume_config(out: str | os.PathLike, **given: Any) -> "TrainConfig":
     """The config of the run in `out`, from its config.json, with the settings the user gave.
 
@@ -351,43 +206,6 @@ def resume_config(out: str | os.PathLike, **given: Any) -> "TrainConfig":
                                  "contradicts it (resume reads the run's config.json: leave the option out, or "
                                  "--overwrite to start afresh)")
     return config
-
-
-# ---------------------------------------------------------------------------------------- checkpoints
-
-
-def checkpoint_folders(out: str | os.PathLike) -> list[Path]:
-    """The run's checkpoint folders, newest (most steps) first."""
-    folder = Path(out) / CHECKPOINTS
-    if not folder.is_dir():
-        return []
-    found = [p for p in folder.iterdir() if p.is_dir() and p.name.isdigit()]
-    return sorted(found, key=lambda p: int(p.name), reverse=True)
-
-
-def latest_checkpoint(out: str | os.PathLike) -> dict[str, Any] | None:
-    """The newest checkpoint's training.json (with its `path`), or None when there is none."""
-    for folder in checkpoint_folders(out):
-        try:
-            document = json.loads((folder / policy_io.TRAINING_JSON).read_text())
-        except (OSError, ValueError):
-            continue
-        return {**document, "path": str(folder)}
-    return None
-
-
-def save_checkpoint(model: Any, folder: Path, env_id: str, env_kwargs: dict[str, Any], keep: int = 2
-                    ) -> dict[str, Any]:
-    """Write the training state at the current step as `folder/<steps>/`, whole or not at all; then
-    keep it and the newest older one (steps beyond it belong to a run this one was resumed past)."""
-    steps = int(model.num_timesteps)
-    with atomic_folder(folder / str(steps)) as tmp:
-        document = training_state.save_training_state(model, tmp, env_id, env_kwargs)
-    older = [p for p in checkpoint_folders(folder.parent) if int(p.name) < steps][:keep - 1]
-    for stale in checkpoint_folders(folder.parent):
-        if int(stale.name) != steps and stale not in older:
-            shutil.rmtree(stale, ignore_errors=True)
-    return {**document, "path": str(folder / str(steps))}
 
 
 def _close_quietly(venv: Any, interrupted: bool = False) -> None:

@@ -15,7 +15,7 @@ so that all of them meet the same scenarios, the same sensor noise and the same 
   `baselines.policy_io` (no code in the files can run); stable-baselines3's own pickle-based files
   (model.zip, vecnormalize.pkl) only with `trust_pickle=True`.
 
-Tuner specs (`make_tuner`): `paper`, `adaptive`, `design`, `p-type`, `constant:GAMMA,T_L`,
+Tuner specs (`make_tuner`): `paper`, `adaptive`, `design`, `plain-update` (alias `p-type`), `constant:GAMMA,T_L`,
 `best-constant` (looked up or grid-searched on `train`, see `baselines.evaluate.best_constant`),
 or the path of a trained policy (a run or policy folder; a stable-baselines3 .zip when trusted).
 """
@@ -130,9 +130,9 @@ def make_schedule_tuner(spec: str, best_constant: tuple[float, float] | None = N
         return ScheduleTuner("adaptive", ilc.AdaptiveRule(advance=PAPER_ADVANCE, **common))
     if spec == "design":
         return ScheduleTuner("design", ilc.DesignRule(advance=PAPER_ADVANCE, **common))
-    if spec == "p-type":
+    if spec in ("plain-update", "p-type"):  # "p-type": the old name (the row is eq. (3) through LSI² at T_L = 0)
         # The plain update (eq. 3): T_L = 0 and no advance, γ as in the paper's rule.
-        return ScheduleTuner("p-type", PlainUpdateRule())
+        return ScheduleTuner("plain-update", PlainUpdateRule())
     if spec.startswith("constant:"):
         gamma, t_l = _pair(spec)
         return ScheduleTuner(f"constant:{gamma:g},{t_l:g}", ilc.ConstantRule(gamma, t_l, PAPER_ADVANCE, **common))
@@ -141,7 +141,7 @@ def make_schedule_tuner(spec: str, best_constant: tuple[float, float] | None = N
             raise ValueError("best-constant needs the grid-search result (baselines.evaluate.best_constant)")
         gamma, t_l = best_constant
         return ScheduleTuner("best-constant", ilc.ConstantRule(gamma, t_l, PAPER_ADVANCE, **common))
-    raise ValueError(f"unknown tuner {spec!r}: expected paper, adaptive, design, p-type, constant:GAMMA,T_L, "
+    raise ValueError(f"unknown tuner {spec!r}: expected paper, adaptive, design, plain-update, constant:GAMMA,T_L, "
                      "best-constant or the path of a trained model")
 
 
@@ -149,7 +149,7 @@ def make_schedule_tuner(spec: str, best_constant: tuple[float, float] | None = N
 class PlainUpdateRule:
     """The plain update (eq. 3) on the paper's gains: γ 0.5 then 0.25, T_L = 0 (the LSI² filter is
     then the identity), with `advance` samples of phase advance (default none). The benchmark's
-    `p-type` row and the reproduction's long run."""
+    `plain-update` row and the reproduction's long run."""
 
     advance: int = 0
 
@@ -168,7 +168,7 @@ def _pair(spec: str) -> tuple[float, float]:
     return gamma, t_l
 
 
-RULE_NAMES = ("paper", "adaptive", "design", "p-type", "best-constant")
+RULE_NAMES = ("paper", "adaptive", "design", "plain-update", "best-constant")
 
 
 def make_tuner(spec: str, best_constant: tuple[float, float] | None = None, trust_pickle: bool = False) -> Tuner:

@@ -9,7 +9,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 LAYERS = {"ilc": 0, "odv_env": 1, "baselines": 2}
 MAX_LINES = 450
-KNOWN_LONG = {"odv_env.scenarios", "baselines.train"}
+KNOWN_LONG: set[str] = set()
 """Still over the limit, to be split when the work on them (throughput, benchmark v2) has landed."""
 
 

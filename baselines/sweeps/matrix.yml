@@ -6,7 +6,7 @@ kind: matrix
 name: matrix
 algos: [ppo, sac]
 seeds: [0, 1, 2, 3, 4]
-rules: [pi-only, pi-ff, paper, adaptive, design, best-constant, p-type]
+rules: [pi-only, pi-ff, paper, adaptive, design, best-constant, plain-update]
 # total_timesteps: 40000            # default: the zoo YAML's n_timesteps
 # n_envs: 2                         # default: the zoo YAML's n_envs (stepped inside the trial)
 # hyperparams: {ppo: {n_steps: 256}}  # per-algo overrides of the zoo YAML

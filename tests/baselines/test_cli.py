@@ -97,7 +97,7 @@ def test_benchmark_without_its_policies_is_an_error_unless_rules_only(tmp_path, 
     assert code == 0 and not stale.exists()
     document = strict_loads(captured.out)
     assert {r["tuner"] for r in document["rows"]} == {"pi-only", "pi-ff", "paper", "adaptive", "design",
-                                                      "best-constant", "p-type"}
+                                                      "best-constant", "plain-update"}
     assert document["comparisons"] == [] and document["config"]["models"] == {}
     # Strict JSON in the file too: pi-only never halves its error, so iterations_to_half is null.
     written = strict_loads((out / "benchmark.json").read_text())

@@ -1,0 +1,65 @@
+"""Hyperparameters in rl-baselines3-zoo's YAML format, and the algorithms `odv-ilc train` knows.
+
+`baselines/hyperparams/<algo>.yml` is keyed by env id: `n_envs`, `n_timesteps`, `policy`,
+`normalize`, `policy_kwargs` as a Python expression string, everything else passed to the
+algorithm, so the zoo's own `train` can read the same files.
+"""
+
+from __future__ import annotations
+
+import ast
+import os
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+__all__ = ["HYPERPARAMS_DIR", "ZOO_KEYS", "algorithms", "load_hyperparams"]
+
+HYPERPARAMS_DIR = Path(__file__).parent / "hyperparams"
+ZOO_KEYS = ("n_envs", "n_timesteps", "policy", "normalize", "policy_kwargs", "env_wrapper", "frame_stack",
+            "callback", "normalize_kwargs")
+
+
+def algorithms() -> dict[str, type]:
+    """The algorithms `train` knows: stable-baselines3's, plus sb3-contrib's when it is installed."""
+    import stable_baselines3 as sb3
+
+    algos: dict[str, type] = {"ppo": sb3.PPO, "sac": sb3.SAC, "a2c": sb3.A2C, "td3": sb3.TD3, "ddpg": sb3.DDPG}
+    try:
+        import sb3_contrib
+
+        algos.update({"tqc": sb3_contrib.TQC, "trpo": sb3_contrib.TRPO, "ars": sb3_contrib.ARS})
+    except ImportError:
+        pass
+    return algos
+
+
+def load_hyperparams(algo: str, env_id: str, path: str | os.PathLike | None = None) -> dict[str, Any]:
+    """The zoo-format entry for `env_id` in `<algo>.yml` (or the file given)."""
+    file = Path(path) if path else HYPERPARAMS_DIR / f"{algo}.yml"
+    if not file.is_file():
+        raise FileNotFoundError(2, f"no hyperparameter file {file} (expected zoo-format YAML keyed by env id)",
+                                str(file))
+    try:
+        entries = yaml.safe_load(file.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise ValueError(f"{file} is not valid YAML ({' '.join(str(exc).split())})") from None
+    key = env_id.split(":")[-1]
+    if not isinstance(entries, dict) or not isinstance(entries.get(key), dict):
+        known = sorted(entries) if isinstance(entries, dict) else []
+        raise ValueError(f"{file} has no entry for {key!r}; it has {known}")
+    return dict(entries[key])
+
+
+def _python_literal(text: Any, what: str) -> Any:
+    """The zoo writes dicts such as policy_kwargs as Python expressions; evaluate them safely."""
+    if not isinstance(text, str):
+        return text
+    tree = ast.parse(text, mode="eval")
+    if isinstance(tree.body, ast.Call) and getattr(tree.body.func, "id", None) == "dict" and not tree.body.args:
+        return {kw.arg: ast.literal_eval(kw.value) for kw in tree.body.keywords}
+    try:
+        return ast.literal_eval(tree.body)
+    except ValueError as exc:
+        raise ValueError(f"{what} must be a literal or dict(...) of literals, got {text!r}") from exc
