@@ -16,10 +16,10 @@ from pathlib import Path
 from typing import Any
 
 from . import policy_io, training_state
-from .io import atomic_folder, remove_stale_temp_files
+from .io import atomic_folder, read_json, remove_stale_temp_files
 
 __all__ = ["RunFolderError", "IDENTITY_KEYS", "CHANGEABLE_ON_RESUME", "CHECKPOINTS", "read_run_config",
-           "prepare_run_folder", "check_same_run", "checkpoint_folders", "latest_checkpoint", "save_checkpoint"]
+           "prepare_run_folder", "check_same_run", "checkpoint_folders", "latest_checkpoint", "save_checkpoint", "eval_history"]
 
 class RunFolderError(ValueError):
     """A run folder that cannot be used as asked (it would lose data, or contradicts the run)."""
@@ -153,3 +153,11 @@ def save_checkpoint(model: Any, folder: Path, env_id: str, env_kwargs: dict[str,
         if int(stale.name) != steps and stale not in older:
             shutil.rmtree(stale, ignore_errors=True)
     return {**document, "path": str(folder / str(steps))}
+
+
+def eval_history(out: str | os.PathLike, up_to_steps: int) -> list[dict[str, Any]]:
+    """The run's evaluation history (eval.json) up to `up_to_steps`: a run resumed from an older
+    checkpoint evaluates the steps after it again."""
+    path = Path(out) / "eval.json"
+    history = read_json(path, "evaluation history") if path.exists() else []
+    return [h for h in history if isinstance(h, dict) and h.get("num_timesteps", 0) <= up_to_steps]

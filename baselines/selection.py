@@ -25,7 +25,8 @@ import numpy as np
 
 from odv_env.tracks import TRACK_ENV_ID
 
-from .io import atomic_folder, read_json, write_json
+from .io import atomic_folder, write_json
+from .runs import eval_history
 
 TRAIN_HORIZON = (5, 50)
 """K per training episode, uniform: one policy for every track's K (10, 20, 50)."""
@@ -85,9 +86,7 @@ def validation_callback(out: Path, env_id: str, env_kwargs: dict[str, Any], eval
     class ValidationCallback(BaseCallback):
         def __init__(self) -> None:
             super().__init__()
-            path = out / "eval.json"
-            history = read_json(path, "evaluation history") if path.exists() else []
-            self.history = [h for h in history if isinstance(h, dict) and h.get("num_timesteps", 0) <= start_steps]
+            self.history = eval_history(out, start_steps)
             self.best = min((h["validation_score"] for h in self.history if "validation_score" in h), default=np.inf)
             self.next_at = 0
 

@@ -39,10 +39,10 @@ import gymnasium as gym
 import numpy as np
 
 from . import policy_io, training_state
-from .io import atomic_folder, read_json, write_json
+from .io import atomic_folder, write_json
 from .runs import (  # noqa: F401  (re-exported: the run-folder API was train's)
     CHANGEABLE_ON_RESUME, CHECKPOINTS, FLAGS, IDENTITY_KEYS, RunFolderError, _plain, check_same_run,
-    checkpoint_folders, latest_checkpoint, prepare_run_folder, read_run_config, save_checkpoint,
+    checkpoint_folders, eval_history, latest_checkpoint, prepare_run_folder, read_run_config, save_checkpoint,
 )
 from .threads import pin_threads, pin_torch_threads
 from .zoo import HYPERPARAMS_DIR, ZOO_KEYS, _python_literal, algorithms, load_hyperparams  # noqa: F401  (re-exported)
@@ -270,10 +270,7 @@ def _callbacks(config: TrainConfig, out: Path, eval_env: Any, start_steps: int) 
 
         def __init__(self) -> None:
             super().__init__()
-            path = out / "eval.json"
-            history = read_json(path, "evaluation history") if path.exists() else []
-            # A run resumed from an older checkpoint evaluates those steps again.
-            self.history = [h for h in history if isinstance(h, dict) and h.get("num_timesteps", 0) <= start_steps]
+            self.history = eval_history(out, start_steps)
 
         def _on_step(self) -> bool:
             parent = self.parent
