@@ -128,12 +128,11 @@ class ZPathILCVectorEnv(SyncVectorEnv):
         autoreset = self._autoreset_envs.copy()
         stepping = [i for i in range(self.num_envs) if not autoreset[i]]
         envs = self.envs
-        settings = {}
-        for i in stepping:  # every action is checked before anything runs
-            try:
-                settings[i] = envs[i]._step_settings(actions[i])
-            except ValueError as exc:
-                raise ValueError(f"sub-environment {i}: {exc}") from None
+        try:  # every action is checked before anything runs
+            settings = {i: envs[i]._step_settings(actions[i]) for i in stepping}
+        except ValueError as exc:
+            bad = next(i for i in stepping if not _valid(envs[i], actions[i]))
+            raise ValueError(f"sub-environment {bad}: {exc}") from None
         live = [i for i in stepping if not envs[i].history.diverged]
         updates = ilc.next_feedforwards([envs[i]._learner for i in live], [envs[i].history for i in live],
                                         [settings[i] for i in live])
@@ -160,6 +159,14 @@ class ZPathILCVectorEnv(SyncVectorEnv):
         self._autoreset_envs = np.logical_or(self._terminations, self._truncations)
         return (deepcopy(self._observations), np.copy(self._rewards), np.copy(self._terminations),
                 np.copy(self._truncations), infos)
+
+
+def _valid(env: Any, action: Any) -> bool:
+    try:
+        env._step_settings(action)
+    except ValueError:
+        return False
+    return True
 
 
 def _features(u_ffs: list[np.ndarray], u_fbs: list[np.ndarray], dt: float,
