@@ -39,7 +39,7 @@ def draw(document: dict[str, Any], episodes: Sequence[TrackEpisode], out: Path) 
 
     grouped = _by(episodes)
     tracks = list(grouped)
-    default = document["default_variant"]["variant"]
+    default = document["default_variant"]["tuner"]
     reps = min(int(document["config"]["reps"]), 1000)
     paths = []
 

@@ -18,6 +18,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
+import ilc
+
 from . import stats
 from .episodes import TrackEpisode
 from .io import write_json, write_text
@@ -42,10 +44,19 @@ def _estimates(matrices: dict[str, np.ndarray], reps: int) -> dict[str, Any]:
         return stats.interval_estimates(matrices, reps)
 
 
+def _iterations_to_half(episodes: list[Any]) -> dict[str, Any]:
+    """The first iteration with ρ <= 0.5, over the episodes that get there (a Student-t interval:
+    censored episodes have no value, so no bootstrap over seeds x scenarios), and the share that never do."""
+    values = np.array([float(ilc.metrics.iterations_to_half(e.curve())) for e in episodes])
+    mean, ci95 = ilc.metrics.mean_ci(values)
+    return {"mean": mean, "ci95": list(ci95), "estimator": "t over the episodes that halve",
+            "never_share": float(np.mean(~np.isfinite(values))) if values.size else None}
+
+
 def analyse(raw: dict[str, Any]) -> dict[str, Any]:
     """The results document (JSON-ready, with the episodes kept aside under ``_episodes``)."""
     reps = raw["config"]["reps"]
-    default = raw["default_variant"]["variant"]
+    default = raw["default_variant"]["tuner"]
     rows, comparisons, episodes = [], [], []
     by_track: dict[str, list[dict[str, Any]]] = {}
     for row in raw["rows"]:
@@ -70,6 +81,10 @@ def analyse(raw: dict[str, Any]) -> dict[str, Any]:
             out = {"track": track, "tuner": name, "kind": r["kind"], "split": r["split"],
                    "default": name == default, "strongest_rule": name == strongest,
                    "iqm": estimates[name]["iqm"], "mean": estimates[name]["mean"],
+                   # the v1 rows' fields, kept for readers of benchmark --json: the same mean estimate
+                   "final_sigma": {"mean": estimates[name]["mean"]["value"], "ci95": estimates[name]["mean"]["ci95"],
+                                   "estimator": "mean"},
+                   "iterations_to_half": _iterations_to_half(eps),
                    "auc": auc_estimates[name]["iqm"] | {"estimator": "iqm"},
                    "prob_improvement": (None if name == strongest else
                                         stats.probability_of_improvement(matrices[name], ref_matrix, reps)),
@@ -111,7 +126,7 @@ def goals(rows: list[dict[str, Any]], primary: list[dict[str, Any]], raw: dict[s
     wins = [c["track"] for c in primary if c["verdict"] == "learned better"]
     stress = {}
     if "stress" in raw["config"]["tracks"]:
-        default = raw["default_variant"]["variant"]
+        default = raw["default_variant"]["tuner"]
         by = {r["tuner"]: r for r in raw["rows"] if r["track"] == "stress"}
         paper = {e.scenario for e in by["paper"]["episodes"] if e.diverged}
         learned = {e.scenario for e in by[default]["episodes"] if e.diverged}
@@ -134,7 +149,7 @@ def markdown(document: dict[str, Any]) -> str:
     lines = [f"Protocol: `{document['protocol']}`. Score: final ρ_K = mean_axes σ_K/σ_0 (lower is better; diverged = 5). "
              f"Intervals: stratified bootstrap 95 % (rliable, {document['config']['reps']} reps, scenarios and seeds). "
              f"P(improvement): P(row's score < the track's strongest rule's), scenario-averaged. "
-             f"Learned default: **{document['default_variant']['variant']}** (chosen on validation).",
+             f"Learned default: **{document['default_variant']['tuner']}** (chosen on validation).",
              "" if not document["rules_stale"] else "\n**The tuned rules are stale** (tuned on other code): "
              "`odv-ilc tune-rules --overwrite` re-tunes.\n", ""]
     head = ("| track | tuner | kind | IQM [95 % CI] | mean [95 % CI] | P(improvement) | diverged | worst | CVaR10 | "
@@ -186,7 +201,7 @@ def markdown(document: dict[str, Any]) -> str:
 def headline(document: dict[str, Any]) -> str:
     """Per track: the learned default, the strongest rule, the paper's rule and the oracle, with the
     paired verdict (docs/benchmark/headline.md; the README's table)."""
-    default = document["default_variant"]["variant"]
+    default = document["default_variant"]["tuner"]
     verdicts = {c["track"]: c for c in document["comparisons"] if c["default"]}
     lines = ["| track | tuner | IQM [95 % CI] | mean [95 % CI] | P(better than strongest rule) | diverged | CVaR10 |",
              "|---|---|---:|---:|---:|---:|---:|"]

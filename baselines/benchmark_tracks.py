@@ -31,6 +31,12 @@ from .rules import FAMILIES, untuned
 POLICIES_DIR = Path(__file__).parent / "policies"
 VARIANTS = ("ppo-shared", "ppo-per-axis", "ppo-shared-fine")
 """Learned variants (folders under policies/); the missing ones are left out. -fine: the second round."""
+
+
+def tuner_name(variant: str) -> str:
+    """A learned variant's name in the tables: ``rl-<variant>`` (learned tuners' names start with rl-)."""
+    return f"rl-{variant}"
+
 UNTUNED = ("pi-only", "paper")
 TUNED = tuple(f for f in FAMILIES if f != "norm-optimal")
 """The families tuned at an equal budget: the candidates for "strongest rule"."""
@@ -127,7 +133,8 @@ def default_variant(runs: dict[str, list[Path]]) -> dict[str, Any]:
             if values:
                 best.append(min(values))
         scores[variant] = float(np.mean(best)) if best else float("inf")
-    return {"variant": min(scores, key=scores.get), "validation_scores": scores}
+    best = min(scores, key=scores.get)
+    return {"variant": best, "tuner": tuner_name(best), "validation_scores": scores}
 
 
 # ------------------------------------------------------------------------------------------- jobs
@@ -204,8 +211,8 @@ def jobs_for(config: TrackBenchmarkConfig, tuned: dict[str, Any], runs: dict[str
         for variant, folders in runs.items():
             for folder in folders:
                 seed = int(folder.name[4:]) if folder.name[4:].isdigit() else 0
-                jobs.append({**common, "name": variant, "kind": "learned",
-                             "spec": ("policy", str(folder), variant, seed)})
+                jobs.append({**common, "name": tuner_name(variant), "kind": "learned",
+                             "spec": ("policy", str(folder), tuner_name(variant), seed)})
     return jobs
 
 

@@ -127,10 +127,13 @@ def test_quick_track_benchmark_has_every_row_and_the_protocols_keys(tmp_path, ca
     names = {(r["track"], r["tuner"]) for r in document["rows"]}
     for track in ("short", "shift"):
         for tuner in ("pi-only", "paper", "constant", "per-axis", "two-phase", "geometric", "sa", "adaptive",
-                      "ppo-shared", "ppo-per-axis"):
+                      "rl-ppo-shared", "rl-ppo-per-axis"):
             assert (track, tuner) in names
     for row in document["rows"]:
-        assert set(row) >= {"track", "tuner", "split", "iqm", "mean", "prob_improvement", "diverged_share"}
+        assert set(row) >= {"track", "tuner", "split", "iqm", "mean", "prob_improvement", "diverged_share",
+                            "final_sigma", "auc", "iterations_to_half"}  # v2's keys and the v1 rows' that stay
+        assert set(row["final_sigma"]) >= {"mean", "ci95"} and set(row["iterations_to_half"]) >= {"mean", "ci95"}
+        assert row["kind"] != "learned" or row["tuner"].startswith("rl-")
         assert set(row["iqm"]) == {"value", "ci95"} and set(row["mean"]) == {"value", "ci95"}
     assert {c["track"] for c in document["comparisons"]} == {"short", "shift"}
     for name in ("benchmark.md", "benchmark.csv", "episodes.csv", "performance_profiles.png",
@@ -163,7 +166,7 @@ def test_the_shipped_benchmark_document_has_every_track_and_tuner():
     document = json.loads((Path(__file__).resolve().parents[2] / "docs" / "benchmark" / "benchmark.json").read_text())
     rows = {(r["track"], r["tuner"]): r for r in document["rows"]}
     for track in ("short", "long", "shift", "stress"):
-        for tuner in ("pi-only", "paper", "constant", "oracle", "norm-optimal", "ppo-shared", "ppo-per-axis"):
+        for tuner in ("pi-only", "paper", "constant", "oracle", "norm-optimal", "rl-ppo-shared", "rl-ppo-per-axis"):
             assert (track, tuner) in rows
     assert {r["seeds"] for r in document["rows"] if r["kind"] == "learned"} == {5}
     learned = {r["tuner"] for r in document["rows"] if r["kind"] == "learned"}
