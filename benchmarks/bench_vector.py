@@ -12,8 +12,11 @@ compare across runs; the script prints the load average too).
           (2 envs) and ``--vec-env batched`` against ``subproc`` and ``dummy``; evaluation and
           checkpoints out of the way, so the figure is environment plus learning.
 
-Steps per second count sub-env steps, resets included as they come (next-step autoreset), best
-of ``--repeats`` runs of about ``--seconds`` each after a warm-up that compiles the numba code.
+Steps per second count sub-env steps, resets included as they come (next-step autoreset). The
+environments of one comparison are measured in turns: 3 x ``--repeats`` rounds, each giving every
+one a window of ``--seconds``/3, after a warm-up round that compiles the numba code; reported are
+each one's median rate and the median of its per-round ratios to the single env (the host's speed
+drifts during a run; measured in turns, the drift hits both sides of a ratio alike).
 Usage: python benchmarks/bench_vector.py [--seconds 3] [--repeats 2] [--train-steps 1024]
        [--skip-train] [--json]
 """
@@ -43,46 +46,50 @@ def _actions(space: gym.Space, rng: np.random.Generator, scale: float, shape: tu
     return (scale * rng.uniform(-1.0, 1.0, shape + space.shape)).astype(np.float32)
 
 
-def single_rate(env_id: str, seconds: float, repeats: int, scale: float, **kwargs) -> float:
-    """Steps/s of one ``gymnasium.make`` env, random actions, resets as episodes end."""
-    env = gym.make(env_id, **kwargs)
-    rng = np.random.default_rng(0)
-    pool = _actions(env.action_space, rng, scale, (256,))
-    best = 0.0
-    for r in range(repeats + 1):  # the first run warms up
-        env.reset(seed=r)
-        steps, start = 0, time.perf_counter()
+class Meter:
+    """Steps/s of one environment (``n`` None: ``gymnasium.make``; else ``make_vec`` with N = n),
+    random actions, resets as episodes end; every call measures one window of about ``seconds``."""
+
+    def __init__(self, env_id: str, n: int | None, scale: float, **kwargs) -> None:
+        self.n = n
+        rng = np.random.default_rng(0)
+        if n is None:
+            self.env = gym.make(env_id, **kwargs)
+            self.pool = _actions(self.env.action_space, rng, scale, (256,))
+        else:
+            self.env = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
+            self.pool = _actions(self.env.single_action_space, rng, scale, (16, n))
+        self.env.reset(seed=0)
+        self.steps = 0
+
+    def window(self, seconds: float) -> float:
+        env, pool, start, steps = self.env, self.pool, time.perf_counter(), 0
         while True:
-            _, _, terminated, truncated, _ = env.step(pool[steps % 256])
+            if self.n is None:
+                _, _, terminated, truncated, _ = env.step(pool[self.steps % 256])
+                if terminated or truncated:
+                    env.reset()
+            else:
+                env.step(pool[self.steps % 16])
+            self.steps += 1
             steps += 1
-            if terminated or truncated:
-                env.reset()
-            if steps % 16 == 0 and time.perf_counter() - start >= seconds:
+            if steps % 4 == 0 and time.perf_counter() - start >= seconds:
                 break
-        if r:
-            best = max(best, steps / (time.perf_counter() - start))
-    env.close()
-    return best
+        return steps * (self.n or 1) / (time.perf_counter() - start)
 
 
-def vector_rate(env_id: str, n: int, seconds: float, repeats: int, scale: float, **kwargs) -> float:
-    """Sub-env steps/s of the native vector env with N = n (autoreset: resets included)."""
-    envs = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
-    rng = np.random.default_rng(0)
-    pool = _actions(envs.single_action_space, rng, scale, (16, n))
-    best = 0.0
-    for r in range(repeats + 1):
-        envs.reset(seed=100 * r)
-        steps, start = 0, time.perf_counter()
-        while True:
-            envs.step(pool[steps % 16])
-            steps += 1
-            if time.perf_counter() - start >= seconds:
-                break
-        if r:
-            best = max(best, steps * n / (time.perf_counter() - start))
-    envs.close()
-    return best
+def interleaved(meters: dict[str, Meter], seconds: float, rounds: int) -> dict[str, dict[str, float]]:
+    """Every meter measured in each of ``rounds`` rounds (after one warm-up round), in turn, so a
+    change in the machine's speed during the run hits them all alike; per meter the median rate and
+    the median of its per-round ratios to the meter named "single"."""
+    rates: dict[str, list[float]] = {name: [] for name in meters}
+    for r in range(rounds + 1):
+        for name, meter in meters.items():
+            rate = meter.window(seconds / 4 if r == 0 else seconds)
+            if r:
+                rates[name].append(rate)
+    return {name: {"steps_per_s": float(np.median(v)),
+                   "x_single": float(np.median(np.divide(v, rates["single"])))} for name, v in rates.items()}
 
 
 def train_rate(algo: str, vec_env: str, steps: int) -> float:
@@ -108,18 +115,19 @@ def main(argv: list[str] | None = None) -> int:
     def say(line: str) -> None:
         print(line, file=sys.stderr, flush=True)
 
-    ilc_single = single_rate(ILC, args.seconds, args.repeats, 1.0)
-    report["ilc"] = {"single": ilc_single}
-    say(f"ODV-ZPathILC-v0 single env: {ilc_single:.1f} steps/s")
+    rounds = max(1, args.repeats) * 3
+    ilc = interleaved({"single": Meter(ILC, None, 1.0), **{f"batched_{n}": Meter(ILC, n, 1.0) for n in (1, 2, 8, 32)}},
+                      args.seconds / 3, rounds)
+    report["ilc"] = ilc
+    say(f"ODV-ZPathILC-v0 single env: {ilc['single']['steps_per_s']:.1f} steps/s")
     for n in (1, 2, 8, 32):
-        rate = vector_rate(ILC, n, args.seconds, args.repeats, 1.0)
-        report["ilc"][f"batched_{n}"] = rate
-        say(f"ODV-ZPathILC-v0 batched N={n}: {rate:.1f} steps/s = {rate / ilc_single:.2f} x single")
-    zpath_single = single_rate(ZPATH, args.seconds, args.repeats, 0.2)
-    zpath_64 = vector_rate(ZPATH, 64, args.seconds, args.repeats, 0.2)
-    report["zpath"] = {"single": zpath_single, "batched_64": zpath_64}
-    say(f"ODV-ZPath-v0 single env: {zpath_single:.0f} steps/s; batched N=64: {zpath_64:.0f} steps/s "
-        f"= {zpath_64 / zpath_single:.2f} x")
+        row = ilc[f"batched_{n}"]
+        say(f"ODV-ZPathILC-v0 batched N={n}: {row['steps_per_s']:.1f} steps/s = {row['x_single']:.2f} x single")
+    zpath = interleaved({"single": Meter(ZPATH, None, 0.2), "batched_64": Meter(ZPATH, 64, 0.2)}, args.seconds / 3,
+                        rounds)
+    report["zpath"] = zpath
+    say(f"ODV-ZPath-v0 single env: {zpath['single']['steps_per_s']:.0f} steps/s; batched N=64: "
+        f"{zpath['batched_64']['steps_per_s']:.0f} steps/s = {zpath['batched_64']['x_single']:.2f} x")
     if not args.skip_train:
         report["train"] = {}
         for algo in ("sac", "ppo"):

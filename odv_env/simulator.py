@@ -9,12 +9,9 @@ numbers whatever the interface.
 
 from __future__ import annotations
 
-import functools
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import NamedTuple, Protocol, Sequence
 
-import numba
 import numpy as np
 
 from . import kernel
@@ -138,15 +135,12 @@ class PassStepper:
     """
 
     def __init__(self, trajectory: TrajectoryLike, config: SimConfig | None = None, seed: int | Sequence[int] | None = 0) -> None:
-        self.config = config or SimConfig()
-        self.trajectory = trajectory
-        self.reference = np.ascontiguousarray(trajectory.pose, dtype=np.float64)
-        self.reference_velocity = np.ascontiguousarray(trajectory.velocity, dtype=np.float64)
-        _check_inputs(trajectory, None)
-        n = self.reference.shape[0]
-        dt = _dt(trajectory)
-        self.params, self.wheel_pos = kernel.pack_params(self.config, dt)
-        self.noise = _noise(self.config, n, dt, seed)
+        inputs = pass_inputs(trajectory, config)
+        self.config, self.trajectory = inputs.config, trajectory
+        self.reference, self.reference_velocity = inputs.reference, inputs.reference_velocity
+        self.params, self.wheel_pos = inputs.params, inputs.wheel_pos
+        n = inputs.n
+        self.noise = inputs.noise(seed)
         nw = self.wheel_pos.shape[0]
         self.body, self.wheel, self.pi_integral = _initial_state(self.reference[0], nw)
         self.u_ff = np.zeros((n, 3))
@@ -239,10 +233,36 @@ def simulate_pass(trajectory: TrajectoryLike, u_ff: np.ndarray | None = None, co
     return stepper.result()
 
 
-@functools.lru_cache(maxsize=4)
-def _noise_pool(threads: int) -> ThreadPoolExecutor:
-    """A lasting pool for the noise draws (one made per batch cost more than a draw)."""
-    return ThreadPoolExecutor(max_workers=threads, thread_name_prefix="odv-noise")
+@dataclass(frozen=True)
+class PassInputs:
+    """A pass's trajectory and vehicle, checked and packed for the kernel once (`pass_inputs`):
+    every pass of a `odv_env.Trial` shares them, so a batched step does not redo the checks."""
+
+    trajectory: TrajectoryLike
+    config: SimConfig
+    reference: np.ndarray
+    reference_velocity: np.ndarray
+    dt: float
+    params: np.ndarray
+    wheel_pos: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return self.reference.shape[0]
+
+    def noise(self, seed: int | Sequence[int] | None, out: np.ndarray | None = None) -> np.ndarray:
+        """The sensor noise (n, 3) of a pass seeded `seed` (`odv_env.sensors.draw_noise`)."""
+        return _noise(self.config, self.n, self.dt, seed, out)
+
+
+def pass_inputs(trajectory: TrajectoryLike, config: SimConfig | None = None) -> PassInputs:
+    """`trajectory` and `config` (None: the default vehicle) checked and packed (`PassInputs`)."""
+    config = config or SimConfig()
+    _check_inputs(trajectory, None)
+    dt = _dt(trajectory)
+    params, wheel_pos = kernel.pack_params(config, dt)
+    return PassInputs(trajectory, config, np.ascontiguousarray(trajectory.pose, dtype=np.float64),
+                      np.ascontiguousarray(trajectory.velocity, dtype=np.float64), dt, params, wheel_pos)
 
 
 def simulate_batch(trajectory: TrajectoryLike | Sequence[TrajectoryLike],
@@ -274,45 +294,46 @@ def simulate_batch(trajectory: TrajectoryLike | Sequence[TrajectoryLike],
     if configs is None or isinstance(configs, SimConfig):
         configs = [configs or SimConfig()] * b
     seeds = list(range(b)) if seeds is None else list(seeds)
-    lengths = np.array([np.shape(tr.pose)[0] for tr in trajectories], dtype=np.int64)
+    inputs = [pass_inputs(tr, c) for tr, c in zip(trajectories, configs)]
+    return run_batch(inputs, [None] * b if u_ff is None else list(u_ff),
+                     [inp.noise(seed) for inp, seed in zip(inputs, seeds)])
+
+
+def run_batch(inputs: Sequence[PassInputs], u_ffs: Sequence[np.ndarray | None],
+              noises: Sequence[np.ndarray]) -> list[PassResult]:
+    """Pass i along `inputs[i]` with feedforward `u_ffs[i]` (None: zero) and sensor noise `noises[i]`,
+    all in one kernel call on numba's threads (a prange over the passes): `simulate_batch` once its
+    inputs are packed and its noise drawn (`odv_env.run_trials` keeps the inputs from pass to pass)."""
+    b = len(inputs)
+    if not (len(u_ffs) == len(noises) == b):
+        raise ValueError(f"one feedforward and one noise per pass: {len(u_ffs)} and {len(noises)} for {b} passes")
+    lengths = np.array([inp.n for inp in inputs], dtype=np.int64)
     periods = int(lengths.max()) if b else 0
-    dts = [_dt(tr) for tr in trajectories]
-    u = np.zeros((b, periods, 3))
-    reference, reference_velocity = np.zeros((b, periods, 3)), np.zeros((b, periods, 3))
-    for i, tr in enumerate(trajectories):
-        m = lengths[i]
-        u[i, :m] = _check_inputs(tr, None if u_ff is None else u_ff[i])
-        reference[i, :m] = tr.pose
-        reference_velocity[i, :m] = tr.velocity
-    packed = [kernel.pack_params(c, dt) for c, dt in zip(configs, dts)]
-    if len({w.shape for _, w in packed}) > 1:
+    if len({inp.wheel_pos.shape for inp in inputs}) > 1:
         raise ValueError("all configs in a batch must have the same number of wheels")
-    params = np.stack([p for p, _ in packed])
-    wheel_pos = np.stack([w for _, w in packed])
-    # Drawing the noise is a tenth of a pass; numpy's generators release the GIL, so draw on all cores.
-    noise = np.zeros((b, periods, 3))
-    threads = numba.get_num_threads()
-    draws = [lambda i=i: _noise(configs[i], int(lengths[i]), dts[i], seeds[i], noise[i, :lengths[i]]) for i in range(b)]
-    if threads > 1 and b > 1:
-        list(_noise_pool(threads).map(lambda draw: draw(), draws))
-    else:
-        for draw in draws:
-            draw()
+    u = np.zeros((b, periods, 3))
+    reference, reference_velocity, noise = np.zeros((b, periods, 3)), np.zeros((b, periods, 3)), np.zeros((b, periods, 3))
+    for i, inp in enumerate(inputs):
+        m = lengths[i]
+        u[i, :m] = _check_inputs(inp.trajectory, u_ffs[i])
+        reference[i, :m] = inp.reference
+        reference_velocity[i, :m] = inp.reference_velocity
+        if noises[i].shape != (m, 3):
+            raise ValueError(f"noise {i} must have shape {(int(m), 3)}, got {noises[i].shape}")
+        noise[i, :m] = noises[i]
+    params = np.stack([inp.params for inp in inputs])
+    wheel_pos = np.stack([inp.wheel_pos for inp in inputs])
     starts = [_initial_state(reference[i, 0], wheel_pos.shape[1]) for i in range(b)]
     body, wheel, pi_integral = (np.ascontiguousarray(np.stack([s[j] for s in starts])) for j in range(3))
     # every row the kernel runs is written before it is read; the padding of shorter paths is never read
     outs = {name: np.empty((b, periods, 3)) for name in ("true_pose", "pose", "error", "u_fb", "command")}
     outs.update({name: np.empty((b, periods, wheel_pos.shape[1])) for name in ("wheel_angle", "wheel_speed")})
     outs["saturation"] = np.empty((b, periods), dtype=np.uint8)
-    kernel.run_passes(lengths, reference, reference_velocity, u, noise, params, wheel_pos, body, wheel,
-                         pi_integral, outs["true_pose"], outs["pose"], outs["error"], outs["u_fb"], outs["command"],
-                         outs["wheel_angle"], outs["wheel_speed"], outs["saturation"])
-    results = []
-    for i, tr in enumerate(trajectories):
-        m = lengths[i]
-        results.append(PassResult(t=np.asarray(tr.t), reference=reference[i, :m], pose=outs["pose"][i, :m],
-                                  true_pose=outs["true_pose"][i, :m], error=outs["error"][i, :m],
-                                  u_fb=outs["u_fb"][i, :m], u_ff=u[i, :m], command=outs["command"][i, :m],
-                                  wheel_angle=outs["wheel_angle"][i, :m], wheel_speed=outs["wheel_speed"][i, :m],
-                                  saturation=outs["saturation"][i, :m]))
-    return results
+    kernel.run_passes(lengths, reference, reference_velocity, u, noise, params, wheel_pos, body, wheel, pi_integral,
+                      outs["true_pose"], outs["pose"], outs["error"], outs["u_fb"], outs["command"],
+                      outs["wheel_angle"], outs["wheel_speed"], outs["saturation"])
+    return [PassResult(t=np.asarray(inp.trajectory.t), reference=reference[i, :m], pose=outs["pose"][i, :m],
+                       true_pose=outs["true_pose"][i, :m], error=outs["error"][i, :m], u_fb=outs["u_fb"][i, :m],
+                       u_ff=u[i, :m], command=outs["command"][i, :m], wheel_angle=outs["wheel_angle"][i, :m],
+                       wheel_speed=outs["wheel_speed"][i, :m], saturation=outs["saturation"][i, :m])
+            for i, (inp, m) in enumerate(zip(inputs, lengths))]

@@ -18,7 +18,7 @@ import numpy as np
 
 from .kernel import SAT_WHEEL_SPEED
 from .params import SimConfig
-from .simulator import PassResult, TrajectoryLike, simulate_batch, simulate_pass
+from .simulator import PassInputs, PassResult, TrajectoryLike, pass_inputs, run_batch, simulate_batch, simulate_pass
 
 if TYPE_CHECKING:
     import ilc
@@ -53,8 +53,21 @@ class Trial:
     saturation_flags: int = SAT_WHEEL_SPEED
     """Which `odv_env.kernel.SAT_*` limits count as saturated in the returned flag."""
 
+    _inputs: PassInputs | None = field(default=None, init=False, repr=False, compare=False)
+
     def __call__(self, u_ff: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return self._ran(simulate_pass(self.trajectory, u_ff, self.config, seed=[self.seed, self.pass_count]))
+
+    @property
+    def inputs(self) -> PassInputs:
+        """The trajectory and config checked and packed (made again if either is replaced)."""
+        if self._inputs is None or self._inputs.trajectory is not self.trajectory or self._inputs.config is not self.config:
+            self._inputs = pass_inputs(self.trajectory, self.config)
+        return self._inputs
+
+    def _noise(self) -> np.ndarray:
+        """The next pass's sensor noise, as `__call__` draws it."""
+        return self.inputs.noise([self.seed, self.pass_count])
 
     def _ran(self, result: PassResult) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Book pass `result` as this trial's next one; its (error, u_fb, saturated)."""
@@ -64,18 +77,20 @@ class Trial:
 
 
 def run_trials(trials: Sequence[Trial], u_ffs: Sequence[np.ndarray]) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """The next pass of every trial at once, in one `simulate_batch` call (all cores).
+    """The next pass of every trial at once, in one kernel call on numba's threads (all cores).
 
     Exactly ``[trial(u_ff) for trial, u_ff in zip(trials, u_ffs)]`` -- the same noise, the same
     numbers, the same bookkeeping (`pass_count`, `last`) -- for the trials of a batched environment.
+    The trials' inputs are packed once (`Trial.inputs`), not once a pass. The noise is drawn here,
+    on this thread: on a thread pool, or ahead on a background thread, it measured slower (the
+    draws wait for the GIL, and for the core numba's threads spin on after a parallel call).
     """
     trials = list(trials)
     if len(u_ffs) != len(trials):
         raise ValueError(f"one feedforward per trial: {len(u_ffs)} for {len(trials)} trials")
     if not trials:
         return []
-    results = simulate_batch([t.trajectory for t in trials], list(u_ffs), [t.config for t in trials],
-                             [[t.seed, t.pass_count] for t in trials])
+    results = run_batch([t.inputs for t in trials], list(u_ffs), [t._noise() for t in trials])
     return [trial._ran(result) for trial, result in zip(trials, results)]
 
 

@@ -22,9 +22,10 @@ seeding, ``render``, ``call``/``get_attr``/``set_attr`` and the vector info conv
     shared, padded arrays (``PassStepper.use_arrays``; paths of different lengths are padded, each
     row keeps its own period k and length n), and one jitted call steps all N periods
     (``_period`` of ``odv_env.envs.zpath``, i.e. ``kernel.run_periods`` and ``_observe``, on each row's
-    views) and gathers the step's info. The call is serial over the rows: a period is a couple of
-    microseconds, and a numba prange (or a second Python thread) per step measured slower, many
-    times so on a loaded machine, where waking the second thread waits for the scheduler.
+    views) and gathers the step's info. The call runs its rows serial or in parallel, whichever has
+    been faster lately (``odv_env.parallel.FasterOf``): a period is a couple of microseconds a row,
+    and a numba prange over 64 rows is ~1.8x the serial loop on a quiet 2-core machine but several
+    times slower with one other busy process (waking the second thread waits for the scheduler).
     Autoreset resets the finished sub-environment (the single env's ``reset``: scenario, noise
     seed, stepper) and moves its new arrays into its row, growing the padding when a longer path
     comes. Lost passes end as in the single env (``info["reason"]``,
@@ -41,11 +42,12 @@ import numba
 import numpy as np
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from gymnasium.vector.utils import concatenate, iterate
-from numba import njit
+from numba import prange
 
 import ilc
 
 from .. import kernel
+from ..parallel import FasterOf, jit_variant
 from ..simulator import KernelArrays
 from ..trial import run_trials
 from .trial_to_trial import spectral_features
@@ -128,11 +130,12 @@ class ZPathILCVectorEnv(SyncVectorEnv):
         autoreset = self._autoreset_envs.copy()
         stepping = [i for i in range(self.num_envs) if not autoreset[i]]
         envs = self.envs
-        try:  # every action is checked before anything runs
-            settings = {i: envs[i]._step_settings(actions[i]) for i in stepping}
-        except ValueError as exc:
-            bad = next(i for i in stepping if not _valid(envs[i], actions[i]))
-            raise ValueError(f"sub-environment {bad}: {exc}") from None
+        settings = {}
+        for i in stepping:  # every action is checked before anything runs
+            try:
+                settings[i] = envs[i]._step_settings(actions[i])
+            except ValueError as exc:
+                raise ValueError(f"sub-environment {i}: {exc}") from None
         live = [i for i in stepping if not envs[i].history.diverged]
         updates = ilc.next_feedforwards([envs[i]._learner for i in live], [envs[i].history for i in live],
                                         [settings[i] for i in live])
@@ -161,14 +164,6 @@ class ZPathILCVectorEnv(SyncVectorEnv):
                 np.copy(self._truncations), infos)
 
 
-def _valid(env: Any, action: Any) -> bool:
-    try:
-        env._step_settings(action)
-    except ValueError:
-        return False
-    return True
-
-
 def _features(u_ffs: list[np.ndarray], u_fbs: list[np.ndarray], dt: float,
               high_frequency_hz: float) -> list[np.ndarray]:
     """``spectral_features`` of many passes (n_i, a), one call per pass length: each pass's
@@ -186,8 +181,7 @@ def _features(u_ffs: list[np.ndarray], u_fbs: list[np.ndarray], dt: float,
     return out
 
 
-@njit(cache=True, nogil=True)
-def _step_rows(active, actions, limits, k, n, nw, dt, ref_pose, ref_vel, u_ff, noise, p, wheel_pos, body, wheel,
+def _step_rows_source(active, actions, limits, k, n, nw, dt, ref_pose, ref_vel, u_ff, noise, p, wheel_pos, body, wheel,
                pi_integral, out_true, out_meas, out_error, out_u_fb, out_command, out_angle, out_speed,
                out_saturation, preview, window, weights, low, high, obs, err, rewards, u_fb, saturated, t):
     """Period k[i] of every active row i with action row i: ``_period`` on row i's views; k[i] += 1.
@@ -196,14 +190,15 @@ def _step_rows(active, actions, limits, k, n, nw, dt, ref_pose, ref_vel, u_ff, n
     never read and each row computes exactly what the single environment does (u = float64(a) *
     limit, as ``ZPathEnv.step``). The step's info (u_fb, saturated, t) is gathered here too: per
     step, the Python around this call is what costs. Returns -1, or the first active row whose
-    action is outside [-1, 1]^3 (NaN included), in which case nothing was run.
+    action is outside [-1, 1]^3 (NaN included), in which case nothing was run. Compiled twice,
+    serial and with the rows in parallel (``_step_rows``): the same numbers either way.
     """
     for i in range(active.shape[0]):
         if active[i]:
             for j in range(3):
                 if not (-1.0 <= actions[i, j] <= 1.0):
                     return i
-    for i in range(active.shape[0]):
+    for i in prange(active.shape[0]):
         if not active[i]:
             continue
         m = n[i]
@@ -221,6 +216,17 @@ def _step_rows(active, actions, limits, k, n, nw, dt, ref_pose, ref_vel, u_ff, n
         t[i] = kk * dt[i]
         k[i] = kk + 1
     return -1
+
+
+def _step_rows() -> FasterOf[int]:
+    """`_step_rows_source` serial or with its rows in parallel, whichever has been faster lately
+    (`FasterOf`): a period is a couple of microseconds per row, so threads pay only while the other
+    core is free."""
+    return FasterOf(_STEP_ROWS_SERIAL, _STEP_ROWS_PARALLEL)
+
+
+_STEP_ROWS_SERIAL = jit_variant(_step_rows_source, "_step_rows_serial", cache=True, nogil=True)
+_STEP_ROWS_PARALLEL = jit_variant(_step_rows_source, "_step_rows_parallel", cache=True, nogil=True, parallel=True)
 
 
 class ZPathVectorEnv(SyncVectorEnv):
@@ -241,6 +247,7 @@ class ZPathVectorEnv(SyncVectorEnv):
         self._dt = np.zeros(n)
         self._store: KernelArrays | None = None
         self._capacity = (0, 0)  # (periods, wheels) the store holds per row
+        self._step_rows = _step_rows()
 
     # ------------------------------------------------------------------ rows of the shared arrays
 
@@ -322,7 +329,7 @@ class ZPathVectorEnv(SyncVectorEnv):
         saturated, t = np.zeros(n_envs, dtype=bool), np.zeros(n_envs)
         k_old = self._k.copy()
         first = self.envs[0]
-        bad = _step_rows(active, a, self._limits, self._k, self._n, self._nw, self._dt, *self._store, first._preview,
+        bad = self._step_rows(active, a, self._limits, self._k, self._n, self._nw, self._dt, *self._store, first._preview,
                          first._window, first._weights, first._low, first._high, obs, err, rewards, u_fb, saturated, t)
         if bad >= 0:
             what = "must be finite" if not np.all(np.isfinite(a[bad])) else "is outside the action space [-1, 1]^3"

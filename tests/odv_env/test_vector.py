@@ -16,6 +16,7 @@ import odv_env  # noqa: F401  (registers the ids)
 from odv_env.envs.vector import ZPathILCVectorEnv, ZPathVectorEnv
 from odv_env.envs.zpath import ZPathEnv
 from odv_env.envs.zpath_ilc import ZPathILCEnv
+from odv_env.parallel import FasterOf
 from odv_env.params import SimConfig, VehicleParams
 
 ZPATH, ILC = "ODV-ZPath-v0", "ODV-ZPathILC-v0"
@@ -72,11 +73,18 @@ def test_make_vec_gives_the_native_vector_envs_with_next_step_autoreset():
         gym.make_vec(ZPATH, num_envs=0, vectorization_mode="vector_entry_point")
 
 
-def test_zpath_batched_equals_sync_through_autoresets_lost_passes_and_different_lengths():
+@pytest.mark.parametrize("form", ["serial", "parallel", "fastest"])
+def test_zpath_batched_equals_sync_through_autoresets_lost_passes_and_different_lengths(form):
     fns = [functools.partial(ZPathEnv, script=SHORT), functools.partial(ZPathEnv, script=SHORTER),
            functools.partial(ZPathEnv, config=LIGHT_DRIVE), functools.partial(ZPathEnv, script=HUGE_TURN),
            functools.partial(ZPathEnv, split="train")]
     native, reference = ZPathVectorEnv(fns), SyncVectorEnv(fns)
+    candidates = native._step_rows.candidates
+    assert len(candidates) == 2  # the rows' loop, compiled serial and parallel
+    if form != "fastest":  # one form alone (else FasterOf's probes switch between them every few steps)
+        native._step_rows = FasterOf(candidates[form == "parallel"])
+    else:
+        native._step_rows = FasterOf(*candidates, period=7, probes=2)
     ended, lost = run_both(native, reference, 260, seed=3)
     assert ended >= 8 and lost >= 6  # the short paths end twice or more, the light drive and huge turn are lost
     assert native.get_attr("_k") == reference.get_attr("_k")
