@@ -10,7 +10,8 @@ compare across runs; the script prints the load average too).
           the 64 in one jitted call); goal >= 3x.
   TRAIN   SB3 SAC and PPO training steps/s on ``ODV-ZPathILC-v0`` with the shipped hyperparameters
           (2 envs) and ``--vec-env batched`` against ``subproc`` and ``dummy``; evaluation and
-          checkpoints out of the way, so the figure is environment plus learning.
+          checkpoints out of the way, so the figure is environment plus learning. ``--repeats``
+          runs of each, in turns; medians of the rates and of the paired ratios.
 
 Steps per second count sub-env steps, resets included as they come (next-step autoreset). The
 environments of one comparison are measured in turns: 3 x ``--repeats`` rounds, each giving every
@@ -130,12 +131,18 @@ def main(argv: list[str] | None = None) -> int:
         f"{zpath['batched_64']['steps_per_s']:.0f} steps/s = {zpath['batched_64']['x_single']:.2f} x")
     if not args.skip_train:
         report["train"] = {}
+        kinds = ("batched", "subproc", "dummy")
         for algo in ("sac", "ppo"):
-            rates = {kind: train_rate(algo, kind, args.train_steps) for kind in ("batched", "subproc", "dummy")}
-            report["train"][algo] = rates
+            runs: dict[str, list[float]] = {kind: [] for kind in kinds}
+            for _ in range(max(1, args.repeats)):  # in turns, as above: the host's drift hits every kind alike
+                for kind in kinds:
+                    runs[kind].append(train_rate(algo, kind, args.train_steps))
+            rates = {kind: float(np.median(v)) for kind, v in runs.items()}
+            ratios = {f"batched_x_{kind}": float(np.median(np.divide(runs["batched"], runs[kind])))
+                      for kind in ("subproc", "dummy")}
+            report["train"][algo] = {**rates, **ratios}
             say(f"{algo} training steps/s: batched {rates['batched']:.1f}, subproc {rates['subproc']:.1f} "
-                f"({rates['batched'] / rates['subproc']:.2f} x), dummy {rates['dummy']:.1f} "
-                f"({rates['batched'] / rates['dummy']:.2f} x)")
+                f"({ratios['batched_x_subproc']:.2f} x), dummy {rates['dummy']:.1f} ({ratios['batched_x_dummy']:.2f} x)")
     report["load_average_end"] = os.getloadavg()
     say(f"load average (1, 5, 15 min): start {report['load_average_start']}, end {report['load_average_end']}")
     if args.json:
