@@ -169,14 +169,17 @@ def load_tuned(path: Path = CACHE, log: Callable[[str], Any] | None = None) -> t
     stale = document.get("key") != search_key()
     if stale and log:
         log(f"benchmark: WARNING: {path} was tuned on other code or search settings; using its constants anyway "
-            "(rows marked rules_stale). `odv-ilc tune-rules --overwrite` re-tunes (tens of minutes).")
+            "(rows marked rules_stale). `odv-ilc tune-rules --overwrite` re-tunes (about 10 minutes).")
     return document["results"], stale
 
 
 def tuned_for(results: dict[str, Any], track: str, family: str) -> dict[str, Any]:
     """The tuned entry of `family` for `track` (stress: short's; norm-optimal: its one entry)."""
     source = "short" if track not in TUNED_TRACKS else track
-    key = next(k for k in (f"{source}/{family}", f"short/{family}") if k in results)
+    key = next((k for k in (f"{source}/{family}", f"short/{family}") if k in results), None)
+    if key is None:
+        raise KeyError(f"the tuned-rule cache has no entry for {source}/{family} (it has {sorted(results)}); "
+                       f"`odv-ilc tune-rules` tunes the missing ones")
     return results[key]
 
 

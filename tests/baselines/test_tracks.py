@@ -138,6 +138,8 @@ def test_a_stale_rule_cache_warns_and_is_used_anyway(tmp_path):
     assert tuning.load_tuned(path, said.append)[1] is False and len(said) == 1
     with pytest.raises(FileNotFoundError, match="tune-rules"):
         tuning.load_tuned(tmp_path / "missing.json")
+    with pytest.raises(KeyError, match="no entry for long/sa.*tune-rules"):  # a cache cut short names what is missing
+        tuning.tuned_for(results, "long", "sa")
 
 
 def test_probability_of_improvement_matches_rliables_point_and_has_a_scenario_interval():
