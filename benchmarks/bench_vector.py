@@ -80,13 +80,15 @@ class Meter:
 
 
 def interleaved(meters: dict[str, Meter], seconds: float, rounds: int) -> dict[str, dict[str, float]]:
-    """Every meter measured in each of ``rounds`` rounds (after one warm-up round), in turn, so a
-    change in the machine's speed during the run hits them all alike; per meter the median rate and
-    the median of its per-round ratios to the meter named "single"."""
+    """Every meter measured in each of ``rounds`` rounds (after one warm-up round), in turn and in
+    reversed order every other round, so a change in the machine's speed during the run hits them
+    all alike; per meter the median rate and the median of its per-round ratios to the meter named
+    "single"."""
     rates: dict[str, list[float]] = {name: [] for name in meters}
+    names = list(meters)
     for r in range(rounds + 1):
-        for name, meter in meters.items():
-            rate = meter.window(seconds / 4 if r == 0 else seconds)
+        for name in names if r % 2 else names[::-1]:  # ABBA: a steady drift within a round cancels over two
+            rate = meters[name].window(seconds / 4 if r == 0 else seconds)
             if r:
                 rates[name].append(rate)
     return {name: {"steps_per_s": float(np.median(v)),
@@ -134,8 +136,8 @@ def main(argv: list[str] | None = None) -> int:
         kinds = ("batched", "subproc", "dummy")
         for algo in ("sac", "ppo"):
             runs: dict[str, list[float]] = {kind: [] for kind in kinds}
-            for _ in range(max(1, args.repeats)):  # in turns, as above: the host's drift hits every kind alike
-                for kind in kinds:
+            for r in range(max(1, args.repeats)):  # in turns, as above: the host's drift hits every kind alike
+                for kind in kinds if r % 2 else kinds[::-1]:
                     runs[kind].append(train_rate(algo, kind, args.train_steps))
             rates = {kind: float(np.median(v)) for kind, v in runs.items()}
             ratios = {f"batched_x_{kind}": float(np.median(np.divide(runs["batched"], runs[kind])))

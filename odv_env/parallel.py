@@ -3,8 +3,8 @@
 `jit_variant` compiles one kernel's source a second time under other flags (serial and nogil for
 worker threads, or with its prange loops parallel). `FasterOf` chooses between such forms by the
 clock. Numba's threads pay only while the machine's other cores are free. On a quiet 2-core machine the
-parallel form of the per-period vector step is ~1.8x the serial one; with one other busy process
-it is 2-3x *slower* (waking the second thread waits for the scheduler). No fixed choice is right,
+parallel form of the per-period vector step is 1.6-1.9x the serial one; with one other busy process
+it is 2-6x *slower* (waking the second thread waits for the scheduler). No fixed choice is right,
 so `FasterOf` times each candidate on a few calls out of every `period` and gives the rest of the
 period to the one that was fastest. The candidates must compute the same numbers (the same
 source compiled with and without ``parallel=True``, say): the choice moves the speed, never the
@@ -26,12 +26,19 @@ __all__ = ["FasterOf", "jit_variant"]
 R = TypeVar("R")
 
 
+_VARIANTS: dict[tuple[str, str], dict[str, Any]] = {}
+
+
 def jit_variant(function: Callable[..., Any], name: str, **flags: Any) -> Any:
     """`function` (a plain Python function, or a numba dispatcher's ``py_func``) jitted with
     `flags` under its own `name`. Numba's cache names its files by a function's qualified name and
     keys their entries by its code, not its flags: two compilations of one source under one name
-    would load each other's machine code."""
+    would load each other's machine code, so a name given twice with other flags is refused."""
     function = getattr(function, "py_func", function)
+    key = (function.__module__, name)
+    if _VARIANTS.setdefault(key, flags) != flags:
+        raise ValueError(f"jit_variant: {function.__module__}.{name} was compiled with {_VARIANTS[key]}; "
+                         f"give flags {flags} their own name")
     copy = types.FunctionType(function.__code__, function.__globals__, name, function.__defaults__,
                               function.__closure__)
     copy.__qualname__, copy.__doc__, copy.__module__ = name, function.__doc__, function.__module__
@@ -50,19 +57,19 @@ class FasterOf(Generic[R]):
     * a candidate whose first probe call was `give_up` times slower than another's median is not
       probed again in that probe (its slots go to the fastest so far): a lost call can cost a tick;
     * when the chosen candidate's recent time (a moving average over ~10 calls, so one hiccup does
-      not count) grows `give_up` times the runner-up's median, the runner-up takes over.
+      not count) grows past `give_up` times the runner-up's median, the runner-up takes over; a
+      smaller slowdown waits for the next probe.
 
     `clock` is for tests.
     """
 
-    def __init__(self, *candidates: Callable[..., R], period: int = 1024, probes: int = 3, give_up: float = 3.0,
+    def __init__(self, *candidates: Callable[..., R], period: int = 1024, probes: int = 3, give_up: float = 2.0,
                  clock: Callable[[], float] = time.perf_counter) -> None:
         if not candidates:
             raise ValueError("FasterOf needs at least one candidate")
-        if not (isinstance(probes, int) and probes >= 1 and isinstance(period, int)
-                and period >= probes * len(candidates)):
-            raise ValueError(f"need probes >= 1 and period >= probes x candidates ({len(candidates)}), "
-                             f"got probes={probes!r}, period={period!r}")
+        if not (type(probes) is int and probes >= 2 and type(period) is int and period >= probes * len(candidates)):
+            raise ValueError(f"need probes >= 2 (a candidate's first call is not timed) and period >= probes x "
+                             f"candidates ({len(candidates)}), got probes={probes!r}, period={period!r}")
         if not give_up > 1.0:
             raise ValueError(f"give_up must be > 1 (a ratio of times), got {give_up!r}")
         self.candidates = candidates

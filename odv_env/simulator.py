@@ -12,7 +12,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import NamedTuple, Protocol, Sequence
 
-import numba
 import numpy as np
 
 from . import kernel
@@ -234,10 +233,12 @@ def simulate_pass(trajectory: TrajectoryLike, u_ff: np.ndarray | None = None, co
     return stepper.result()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PassInputs:
     """A pass's trajectory and vehicle, checked and packed for the kernel once (`pass_inputs`):
-    every pass of a `odv_env.Trial` shares them, so a batched step does not redo the checks."""
+    every pass of a `odv_env.Trial` shares them, so a batched step does not redo the checks. A
+    snapshot: arrays changed in place afterwards are not seen (the package's trajectories and
+    configs are read-only)."""
 
     trajectory: TrajectoryLike
     config: SimConfig
@@ -330,15 +331,9 @@ def run_batch(inputs: Sequence[PassInputs], u_ffs: Sequence[np.ndarray | None],
     outs = {name: np.empty((b, periods, 3)) for name in ("true_pose", "pose", "error", "u_fb", "command")}
     outs.update({name: np.empty((b, periods, wheel_pos.shape[1])) for name in ("wheel_angle", "wheel_speed")})
     outs["saturation"] = np.empty((b, periods), dtype=np.uint8)
-    # Passes handed out one at a time, not in equal shares: paths differ in length, and the two
-    # vCPUs of a VM differ in speed from moment to moment; whoever is free takes the next pass.
-    chunksize = numba.set_parallel_chunksize(1)
-    try:
-        kernel.run_passes(lengths, reference, reference_velocity, u, noise, params, wheel_pos, body, wheel,
-                          pi_integral, outs["true_pose"], outs["pose"], outs["error"], outs["u_fb"], outs["command"],
-                          outs["wheel_angle"], outs["wheel_speed"], outs["saturation"])
-    finally:
-        numba.set_parallel_chunksize(chunksize)
+    kernel.run_passes(lengths, reference, reference_velocity, u, noise, params, wheel_pos, body, wheel, pi_integral,
+                      outs["true_pose"], outs["pose"], outs["error"], outs["u_fb"], outs["command"],
+                      outs["wheel_angle"], outs["wheel_speed"], outs["saturation"])
     return [PassResult(t=np.asarray(inp.trajectory.t), reference=reference[i, :m], pose=outs["pose"][i, :m],
                        true_pose=outs["true_pose"][i, :m], error=outs["error"][i, :m], u_fb=outs["u_fb"][i, :m],
                        u_ff=u[i, :m], command=outs["command"][i, :m], wheel_angle=outs["wheel_angle"][i, :m],

@@ -58,9 +58,13 @@ class Trial:
     def __call__(self, u_ff: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return self._ran(simulate_pass(self.trajectory, u_ff, self.config, seed=[self.seed, self.pass_count]))
 
+    def __getstate__(self) -> dict:
+        return {**self.__dict__, "_inputs": None}  # packed again where it lands: ~4x smaller to send
+
     @property
     def inputs(self) -> PassInputs:
-        """The trajectory and config checked and packed (made again if either is replaced)."""
+        """The trajectory and config checked and packed: made again when either attribute is
+        replaced, not when a user's own trajectory arrays are changed in place (`PassInputs`)."""
         if self._inputs is None or self._inputs.trajectory is not self.trajectory or self._inputs.config is not self.config:
             self._inputs = pass_inputs(self.trajectory, self.config)
         return self._inputs

@@ -24,7 +24,7 @@ seeding, ``render``, ``call``/``get_attr``/``set_attr`` and the vector info conv
     (``_period`` of ``odv_env.envs.zpath``, i.e. ``kernel.run_periods`` and ``_observe``, on each row's
     views) and gathers the step's info. The call runs its rows serial or in parallel, whichever has
     been faster lately (``odv_env.parallel.FasterOf``): a period is a couple of microseconds a row,
-    and a numba prange over 64 rows is ~1.8x the serial loop on a quiet 2-core machine but several
+    and a numba prange over 64 rows is 1.6-1.9x the serial loop on a quiet 2-core machine but several
     times slower with one other busy process (waking the second thread waits for the scheduler).
     Autoreset resets the finished sub-environment (the single env's ``reset``: scenario, noise
     seed, stepper) and moves its new arrays into its row, growing the padding when a longer path

@@ -100,6 +100,9 @@ def test_bad_arguments_are_refused():
         FasterOf(abs, abs, period=3, probes=2)
     with pytest.raises(ValueError, match="give_up"):
         FasterOf(abs, give_up=1.0)
+    for probes in (1, True):  # one probe would leave only the untimed first call
+        with pytest.raises(ValueError, match="probes >= 2"):
+            FasterOf(abs, abs, probes=probes)
 
 
 def _row_sums(x, out):
@@ -118,3 +121,6 @@ def test_jit_variant_compiles_one_source_serial_and_parallel_under_their_own_nam
     np.testing.assert_array_equal(a, b)
     assert serial.py_func.__qualname__ == "_row_sums_serial" and parallel.py_func.__qualname__ == "_row_sums_parallel"
     assert not serial.targetoptions.get("parallel") and parallel.targetoptions.get("parallel")
+    jit_variant(_row_sums, "_row_sums_serial", nogil=True)  # the same name and flags again: fine
+    with pytest.raises(ValueError, match="_row_sums_serial was compiled with"):
+        jit_variant(_row_sums, "_row_sums_serial", parallel=True)  # would share the cache entries

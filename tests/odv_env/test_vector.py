@@ -213,3 +213,22 @@ def test_simulate_batch_of_different_paths_is_each_pass_alone():
         alone = odv_env.simulate_pass(tr, u, c, seed)
         for name in ("error", "u_fb", "true_pose", "command", "wheel_speed", "saturation"):
             np.testing.assert_array_equal(getattr(result, name), getattr(alone, name), err_msg=name)
+
+
+def test_a_trials_packed_inputs_are_reused_refreshed_when_replaced_and_not_pickled():
+    import pickle
+
+    trial = odv_env.Trial(odv_env.zpath(), seed=3)
+    unpacked = len(pickle.dumps(trial))
+    inputs = trial.inputs
+    assert trial.inputs is inputs  # packed once
+    clone = pickle.loads(pickle.dumps(trial))
+    assert clone._inputs is None and len(pickle.dumps(trial)) == unpacked
+    np.testing.assert_array_equal(clone.inputs.params, inputs.params)
+    trial.config = LIGHT_DRIVE  # a replaced config is packed again
+    assert trial.inputs is not inputs and trial.inputs.config is LIGHT_DRIVE
+    u = np.zeros((trial.trajectory.n, 3))
+    other = odv_env.Trial(odv_env.zpath(), LIGHT_DRIVE, seed=3)
+    (got,) = odv_env.run_trials([trial], [u])
+    for a, b in zip(got, other(u)):
+        np.testing.assert_array_equal(a, b)
