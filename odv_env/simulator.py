@@ -135,8 +135,17 @@ class PassStepper:
     """
 
     def __init__(self, trajectory: TrajectoryLike, config: SimConfig | None = None, seed: int | Sequence[int] | None = 0) -> None:
-        inputs = pass_inputs(trajectory, config)
-        self.config, self.trajectory = inputs.config, trajectory
+        self._start(pass_inputs(trajectory, config), seed)
+
+    @classmethod
+    def of(cls, inputs: PassInputs, seed: int | Sequence[int] | None = 0) -> PassStepper:
+        """A stepper over a trajectory and config packed already (`pass_inputs`; a `Trial` keeps them)."""
+        stepper = cls.__new__(cls)
+        stepper._start(inputs, seed)
+        return stepper
+
+    def _start(self, inputs: PassInputs, seed: int | Sequence[int] | None) -> None:
+        self.config, self.trajectory = inputs.config, inputs.trajectory
         self.reference, self.reference_velocity = inputs.reference, inputs.reference_velocity
         self.params, self.wheel_pos = inputs.params, inputs.wheel_pos
         n = inputs.n
@@ -227,8 +236,14 @@ def simulate_pass(trajectory: TrajectoryLike, u_ff: np.ndarray | None = None, co
     `config` holds the vehicle, its wheel loops, the outer PI loop (and whether the computed-torque
     feedforward is on) and the sensor noise; `seed` seeds the noise.
     """
-    u = _check_inputs(trajectory, u_ff)
-    stepper = PassStepper(trajectory, config, seed)
+    return run_pass(pass_inputs(trajectory, config), u_ff, seed)
+
+
+def run_pass(inputs: PassInputs, u_ff: np.ndarray | None = None, seed: int | Sequence[int] | None = 0) -> PassResult:
+    """`simulate_pass` along a trajectory and config packed already (`pass_inputs`): what a `Trial`
+    runs each pass, without checking and packing them again."""
+    u = _check_inputs(inputs.trajectory, u_ff)
+    stepper = PassStepper.of(inputs, seed)
     stepper.run(u)
     return stepper.result()
 

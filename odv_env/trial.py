@@ -18,7 +18,7 @@ import numpy as np
 
 from .kernel import SAT_WHEEL_SPEED
 from .params import SimConfig
-from .simulator import PassInputs, PassResult, TrajectoryLike, pass_inputs, run_batch, simulate_batch, simulate_pass
+from .simulator import PassInputs, PassResult, TrajectoryLike, pass_inputs, run_batch, run_pass, simulate_batch
 
 if TYPE_CHECKING:
     import ilc
@@ -56,7 +56,7 @@ class Trial:
     _inputs: PassInputs | None = field(default=None, init=False, repr=False, compare=False)
 
     def __call__(self, u_ff: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        return self._ran(simulate_pass(self.trajectory, u_ff, self.config, seed=[self.seed, self.pass_count]))
+        return self._ran(run_pass(self.inputs, u_ff, seed=[self.seed, self.pass_count]))
 
     def __getstate__(self) -> dict:
         return {**self.__dict__, "_inputs": None}  # packed again where it lands: ~4x smaller to send
