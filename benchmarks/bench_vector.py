@@ -5,7 +5,8 @@ compare across runs; the script prints the load average too).
   ILC     ``ODV-ZPathILC-v0``: one single env (``gymnasium.make``, one core) against
           ``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")`` for N = 1, 2, 8, 32
           (the N updates vectorised, the N passes in one batched kernel call on all cores);
-          goal N = 8 >= 1.8x on 2 cores.
+          goal N = 8 >= 1.8x on 2 cores; and the same with ``workers=2`` for N = 2, 8, 32 (two
+          worker processes of N/2 sub-envs, one thread each: the bookkeeping on both cores too).
   ZPATH   ``ODV-ZPath-v0``: one single env against the batched env with N = 64 (every period of
           the 64 in one jitted call); goal >= 3x.
   TRAIN   SB3 SAC and PPO training steps/s on ``ODV-ZPathILC-v0`` with the shipped hyperparameters
@@ -119,13 +120,18 @@ def main(argv: list[str] | None = None) -> int:
         print(line, file=sys.stderr, flush=True)
 
     rounds = max(1, args.repeats) * 3
-    ilc = interleaved({"single": Meter(ILC, None, 1.0), **{f"batched_{n}": Meter(ILC, n, 1.0) for n in (1, 2, 8, 32)}},
-                      args.seconds / 3, rounds)
+    meters = {"single": Meter(ILC, None, 1.0), **{f"batched_{n}": Meter(ILC, n, 1.0) for n in (1, 2, 8, 32)},
+              **{f"workers2_{n}": Meter(ILC, n, 1.0, workers=2) for n in (2, 8, 32)}}
+    ilc = interleaved(meters, args.seconds / 3, rounds)
+    for meter in meters.values():
+        meter.env.close()  # the workers' processes
     report["ilc"] = ilc
     say(f"ODV-ZPathILC-v0 single env: {ilc['single']['steps_per_s']:.1f} steps/s")
-    for n in (1, 2, 8, 32):
-        row = ilc[f"batched_{n}"]
-        say(f"ODV-ZPathILC-v0 batched N={n}: {row['steps_per_s']:.1f} steps/s = {row['x_single']:.2f} x single")
+    for name, row in ilc.items():
+        if name != "single":
+            kind, n = name.split("_")
+            label = "batched" if kind == "batched" else "batched on 2 workers"
+            say(f"ODV-ZPathILC-v0 {label} N={n}: {row['steps_per_s']:.1f} steps/s = {row['x_single']:.2f} x single")
     zpath = interleaved({"single": Meter(ZPATH, None, 0.2), "batched_64": Meter(ZPATH, 64, 0.2)}, args.seconds / 3,
                         rounds)
     report["zpath"] = zpath

@@ -9,8 +9,9 @@
 "odv_env:ODV-ZPath-v0")`` works in a fresh process (Gymnasium imports the module first), which is
 what subprocess vector environments need. ``gymnasium.make_vec(ID, num_envs=N)`` (mode
 ``"vector_entry_point"``, the default for both ids) gives the native vector environments of
-:mod:`odv_env.envs.vector`: all cores, the same numbers as N single ones. Neither id has a TimeLimit: both end their episodes
-themselves (see each module's docstring).
+:mod:`odv_env.envs.vector`: all cores, the same numbers as N single ones (``ODV-ZPathILC-v0`` with
+``workers=W``: over W processes, :mod:`odv_env.envs.sharded`). Neither id has a TimeLimit: both end
+their episodes themselves (see each module's docstring).
 """
 
 from __future__ import annotations

@@ -40,7 +40,7 @@ from typing import Any, Callable, Sequence
 
 import numba
 import numpy as np
-from gymnasium.vector import AutoresetMode, SyncVectorEnv
+from gymnasium.vector import AutoresetMode, SyncVectorEnv, VectorEnv
 from gymnasium.vector.utils import concatenate, iterate
 from numba import prange
 
@@ -77,7 +77,10 @@ def _seeds(seed: int | Sequence[int | None] | None, n: int) -> list[int | None]:
 class ZPathILCVectorEnv(SyncVectorEnv):
     """N ``ZPathILCEnv`` sub-environments whose passes run in one batched kernel call (module docstring)."""
 
-    def __init__(self, env_fns: Sequence[Callable[[], Any]], num_threads: int | None = None) -> None:
+    def __init__(self, env_fns: Sequence[Callable[[], Any]], num_threads: int | None = None,
+                 first_index: int = 0) -> None:
+        """``first_index``: sub-environment 0's number in error messages (a shard of
+        ``odv_env.envs.sharded.ShardedILCVectorEnv`` names its sub-environments as the whole does)."""
         super().__init__(env_fns, copy=True, autoreset_mode=AutoresetMode.NEXT_STEP)
         if num_threads is not None and not (isinstance(num_threads, (int, np.integer)) and num_threads >= 1):
             raise ValueError(f"num_threads must be an int >= 1 or None (all of numba's), got {num_threads!r}")
@@ -85,6 +88,7 @@ class ZPathILCVectorEnv(SyncVectorEnv):
             if not hasattr(env, "_reset_prepare"):
                 raise TypeError(f"ZPathILCVectorEnv needs unwrapped ZPathILCEnv sub-environments, got {env!r}")
         self.num_threads = int(num_threads or numba.config.NUMBA_NUM_THREADS)  # at most numba's, when used
+        self.first_index = int(first_index)
 
     def _run(self, runs: list[tuple[int, np.ndarray]]) -> tuple[list[tuple[np.ndarray, np.ndarray, np.ndarray]], list[np.ndarray]]:
         """The passes of ``runs`` ((sub-env, u_ff) pairs) in one kernel call, and their spectral features."""
@@ -101,7 +105,24 @@ class ZPathILCVectorEnv(SyncVectorEnv):
 
     def reset(self, *, seed: int | Sequence[int | None] | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
-        seeds = _seeds(seed, self.num_envs)
+        infos: dict[str, Any] = {}
+        for i, info in self._reset_rows(_seeds(seed, self.num_envs), options):
+            infos = self._add_info(infos, info, i)
+        return deepcopy(self._observations), infos
+
+    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        infos: dict[str, Any] = {}
+        for i, info in enumerate(self._advance(self._check(actions))):
+            infos = self._add_info(infos, info, i)
+        return (deepcopy(self._observations), np.copy(self._rewards), np.copy(self._terminations),
+                np.copy(self._truncations), infos)
+
+    # reset and step in parts: a sharded env checks every shard's actions before any shard runs
+
+    def _reset_rows(self, seeds: list[int | None],
+                    options: dict[str, Any] | None) -> list[tuple[int, dict[str, Any]]]:
+        """Reset the sub-environments of ``options["reset_mask"]`` (default all) with ``seeds``;
+        their (index, info) pairs."""
         options = dict(options) if options is not None else None
         mask = np.ones(self.num_envs, dtype=bool)
         if options is not None and "reset_mask" in options:
@@ -116,37 +137,43 @@ class ZPathILCVectorEnv(SyncVectorEnv):
         indices = np.flatnonzero(mask).tolist()
         runs = [(i, self.envs[i]._reset_prepare(seeds[i], options)) for i in indices]
         outputs, features = self._run(runs)
-        infos: dict[str, Any] = {}
+        rows = []
         for (i, u_ff), out, feat in zip(runs, outputs, features):
             self._env_obs[i], info = self.envs[i]._reset_finish(u_ff, out, feat)
-            infos = self._add_info(infos, info, i)
+            rows.append((i, info))
         self._observations = concatenate(self.single_observation_space, self._env_obs, self._observations)
-        return deepcopy(self._observations), infos
+        return rows
 
-    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+    def _check(self, actions: Any) -> dict[int, ilc.Settings]:
+        """Every stepping sub-environment's settings from its action, all checked before anything runs."""
         actions = list(iterate(self.action_space, actions))
         if len(actions) != self.num_envs:
             raise ValueError(f"actions must have one row per sub-environment ({self.num_envs}), got {len(actions)}")
-        autoreset = self._autoreset_envs.copy()
-        stepping = [i for i in range(self.num_envs) if not autoreset[i]]
-        envs = self.envs
         settings = {}
-        for i in stepping:  # every action is checked before anything runs
-            try:
-                settings[i] = envs[i]._step_settings(actions[i])
-            except ValueError as exc:
-                raise ValueError(f"sub-environment {i}: {exc}") from None
-        live = [i for i in stepping if not envs[i].history.diverged]
+        for i in range(self.num_envs):
+            if not self._autoreset_envs[i]:
+                try:
+                    settings[i] = self.envs[i]._step_settings(actions[i])
+                except ValueError as exc:
+                    raise ValueError(f"sub-environment {i + self.first_index}: {exc}") from None
+        return settings
+
+    def _advance(self, settings: dict[int, ilc.Settings]) -> list[dict[str, Any]]:
+        """The step with the checked ``settings`` (the autoresetting sub-environments reset); every
+        sub-environment's info."""
+        autoreset = self._autoreset_envs.copy()
+        envs = self.envs
+        live = [i for i in settings if not envs[i].history.diverged]
         updates = ilc.next_feedforwards([envs[i]._learner for i in live], [envs[i].history for i in live],
                                         [settings[i] for i in live])
-        u_ff: dict[int, np.ndarray | None] = {i: None for i in stepping}
+        u_ff: dict[int, np.ndarray | None] = {i: None for i in settings}
         for i, u in zip(live, updates):
             u_ff[i] = envs[i]._step_feedforward(settings[i], u)
         runs = [(i, u) for i, u in u_ff.items() if u is not None]
         runs += [(i, envs[i]._reset_prepare(None, None)) for i in range(self.num_envs) if autoreset[i]]
         outputs, features = self._run(runs)
         ran = {i: (u, out, feat) for (i, u), out, feat in zip(runs, outputs, features)}
-        infos: dict[str, Any] = {}
+        infos = []
         for i in range(self.num_envs):
             if autoreset[i]:
                 u, out, feat = ran[i]
@@ -157,11 +184,10 @@ class ZPathILCVectorEnv(SyncVectorEnv):
                 obs, reward, terminated, truncated, info = envs[i]._step_finish(settings[i], u, out, feat)
             self._env_obs[i] = obs
             self._rewards[i], self._terminations[i], self._truncations[i] = reward, terminated, truncated
-            infos = self._add_info(infos, info, i)
+            infos.append(info)
         self._observations = concatenate(self.single_observation_space, self._env_obs, self._observations)
         self._autoreset_envs = np.logical_or(self._terminations, self._truncations)
-        return (deepcopy(self._observations), np.copy(self._rewards), np.copy(self._terminations),
-                np.copy(self._truncations), infos)
+        return infos
 
 
 def _features(u_ffs: list[np.ndarray], u_fbs: list[np.ndarray], dt: float,
@@ -392,9 +418,20 @@ def _env_fns(cls_path: str, num_envs: int, kwargs: dict[str, Any]) -> list[Calla
     return [functools.partial(cls, **kwargs) for _ in range(_check_num_envs(num_envs))]
 
 
-def make_zpath_ilc_vector(num_envs: int = 1, num_threads: int | None = None, **kwargs: Any) -> ZPathILCVectorEnv:
-    """The ``vector_entry_point`` of ``ODV-ZPathILC-v0``: kwargs as ``gymnasium.make`` takes them."""
-    return ZPathILCVectorEnv(_env_fns("odv_env.envs.zpath_ilc:ZPathILCEnv", num_envs, kwargs), num_threads)
+def make_zpath_ilc_vector(num_envs: int = 1, num_threads: int | None = None, workers: int = 1,
+                          **kwargs: Any) -> VectorEnv:
+    """The ``vector_entry_point`` of ``ODV-ZPathILC-v0``: kwargs as ``gymnasium.make`` takes them.
+
+    ``workers=1`` (default): one process, the passes in one kernel call on ``num_threads`` of
+    numba's threads (``ZPathILCVectorEnv``); ``workers=W > 1``: W worker processes of one thread
+    each (``num_threads`` per worker, default 1), the bookkeeping on every core too
+    (``odv_env.envs.sharded.ShardedILCVectorEnv``)."""
+    fns = _env_fns("odv_env.envs.zpath_ilc:ZPathILCEnv", num_envs, kwargs)
+    if workers == 1:
+        return ZPathILCVectorEnv(fns, num_threads)
+    from .sharded import ShardedILCVectorEnv  # imports this module
+
+    return ShardedILCVectorEnv(fns, workers=workers, num_threads=num_threads or 1)
 
 
 def make_zpath_vector(num_envs: int = 1, **kwargs: Any) -> ZPathVectorEnv:

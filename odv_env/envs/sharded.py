@@ -1,0 +1,271 @@
+"""``ODV-ZPathILC-v0`` on several processes: ``gymnasium.make_vec(ID, num_envs=N, workers=W)``.
+
+``ZPathILCVectorEnv`` runs its N passes in one kernel call on numba's threads, but the bookkeeping
+around them (the settings, the records, the observations) on the calling thread alone: with 2 cores
+the second idles through it, about a third of a step at N = 8 (docs/speed.md). ``ShardedILCVectorEnv``
+splits the N sub-environments into W shards of consecutive indices, each a ``ZPathILCVectorEnv`` in a
+worker process of its own that runs its passes on one thread (one kernel call per shard), so the
+bookkeeping runs on every core too.
+
+It is the same vector environment from outside: sub-environment i gives what it gives in the
+in-process one (the same sub-environment code, the seeds and reset options passed through), the infos
+are gathered with Gymnasium's ``_add_info`` over the global indices exactly as ``SyncVectorEnv`` does,
+next-step autoreset happens in the shards, and ``render``, ``call``, ``get_attr`` and ``set_attr``
+reach every sub-environment. A step is two round trips: every shard checks its actions first
+(``ZPathILCVectorEnv._check``), and only when all of them are valid do the shards run (``_advance``),
+so a bad action -- named by its global sub-environment index -- leaves every shard as it was, as in
+the in-process env. What it cannot give is the sub-environment objects themselves (``envs``): they
+live in the workers.
+
+Workers start with the ``forkserver`` method where there is one (``spawn`` elsewhere): forking a
+process whose numba threads are running is unsafe. The env functions travel with cloudpickle, as in
+``gymnasium.vector.AsyncVectorEnv``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing
+import signal
+from multiprocessing.connection import Connection
+from typing import Any, Callable, Sequence
+
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import CloudpickleWrapper, batch_space
+
+from .vector import ZPathILCVectorEnv, _seeds
+
+__all__ = ["ShardedILCVectorEnv"]
+
+
+class ShardedILCVectorEnv(VectorEnv):
+    """N ``ZPathILCEnv`` sub-environments over ``workers`` processes (see the module docstring)."""
+
+    def __init__(self, env_fns: Sequence[Callable[[], Any]], workers: int = 2, num_threads: int = 1,
+                 context: str | None = None) -> None:
+        """``num_threads``: numba threads per worker (1: the workers are the parallelism);
+        ``context``: a ``multiprocessing`` start method (default forkserver, else spawn)."""
+        self._pipes: list[Connection] = []
+        self._processes: list[Any] = []
+        self.closed, self._broken = False, ""
+        env_fns = list(env_fns)
+        n = len(env_fns)
+        if not (isinstance(workers, (int, np.integer)) and not isinstance(workers, bool) and 1 <= workers <= n):
+            raise ValueError(f"workers must be an int in [1, num_envs = {n}], got {workers!r}")
+        if not (isinstance(num_threads, (int, np.integer)) and num_threads >= 1):
+            raise ValueError(f"num_threads must be an int >= 1, got {num_threads!r}")
+        if context is None:
+            context = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+        ctx = multiprocessing.get_context(context)
+        self.num_envs, self.workers, self.num_threads = n, int(workers), int(num_threads)
+        bounds = np.linspace(0, n, self.workers + 1).round().astype(int)
+        self._shards = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:])]
+        for start, stop in self._shards:
+            parent, child = ctx.Pipe()
+            process = ctx.Process(target=_serve, name=f"ShardedILCVectorEnv-{start}-{stop}", daemon=True,
+                                  args=(child, CloudpickleWrapper(env_fns[start:stop]), start, self.num_threads))
+            process.start()
+            child.close()
+            self._pipes.append(parent)
+            self._processes.append(process)
+        try:
+            shape = self._gather("describe")[0]
+        except BaseException:
+            self.close_extras()
+            raise
+        self.single_observation_space, self.single_action_space = shape["spaces"]
+        self.observation_space = batch_space(self.single_observation_space, n)
+        self.action_space = batch_space(self.single_action_space, n)
+        self.metadata = {**shape["metadata"], "autoreset_mode": AutoresetMode.NEXT_STEP}
+        self.render_mode = shape["render_mode"]
+
+    # ------------------------------------------------------------------ the protocol
+
+    def _dead(self, shard: int) -> RuntimeError:
+        start, stop = self._shards[shard]
+        self._processes[shard].join(timeout=1)
+        return RuntimeError(f"the worker of sub-environments {start}..{stop - 1} died "
+                            f"(exit code {self._processes[shard].exitcode})")
+
+    def _gather(self, command: str, payloads: Sequence[Any] | None = None) -> list[Any]:
+        """Send ``command`` to every shard and collect their answers; the first shard's error is
+        raised once every shard has answered (no answer is left in a pipe)."""
+        if self.closed:
+            raise RuntimeError("ShardedILCVectorEnv is closed")
+        if self._broken:
+            raise RuntimeError(f"ShardedILCVectorEnv was interrupted during {self._broken!r}: its workers may be "
+                               "mid-step; close it and make a new one")
+        try:
+            return self._exchange(command, payloads)
+        except BaseException as exc:
+            if not isinstance(exc, Exception):  # KeyboardInterrupt: answers may be left in the pipes
+                self._broken = command
+            raise
+
+    def _exchange(self, command: str, payloads: Sequence[Any] | None) -> list[Any]:
+        error: BaseException | None = None
+        sent = []
+        for shard, pipe in enumerate(self._pipes):
+            try:
+                pipe.send((command, None if payloads is None else payloads[shard]))
+                sent.append(shard)
+            except (BrokenPipeError, ConnectionError):
+                error = error or self._dead(shard)
+        answers: list[Any] = [None] * len(self._pipes)
+        for shard in sent:
+            try:
+                status, answers[shard] = self._pipes[shard].recv()
+            except (EOFError, ConnectionError):
+                error = error or self._dead(shard)
+                continue
+            if status == "error":
+                error = error or answers[shard]
+        if error is not None:
+            raise error
+        return answers
+
+    # ------------------------------------------------------------------ gymnasium API
+
+    def reset(self, *, seed: int | Sequence[int | None] | None = None,
+              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        seeds = _seeds(seed, self.num_envs)
+        options = dict(options) if options is not None else None
+        mask = None if options is None else options.pop("reset_mask", None)
+        if mask is not None and not (isinstance(mask, np.ndarray) and mask.shape == (self.num_envs,)
+                                     and mask.dtype == np.bool_ and mask.any()):
+            raise ValueError(f"options['reset_mask'] must be a bool array of shape ({self.num_envs},) with a "
+                             f"True entry, got {mask!r}")
+        payloads = []
+        for start, stop in self._shards:
+            part = dict(options) if options is not None else None
+            if mask is not None:  # a shard with nothing to reset only reports its observations
+                part = {**(part or {}), "reset_mask": mask[start:stop].copy()} if mask[start:stop].any() else None
+            payloads.append((seeds[start:stop], part, mask is None or bool(mask[start:stop].any())))
+        answers = self._gather("reset", payloads)
+        infos: dict[str, Any] = {}
+        for (start, _), (_, rows) in zip(self._shards, answers):
+            for i, info in rows:
+                infos = self._add_info(infos, info, start + i)
+        return np.concatenate([obs for obs, _ in answers]), infos
+
+    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        actions = np.asarray(actions)
+        if actions.shape[:1] != (self.num_envs,):
+            raise ValueError(f"actions must have one row per sub-environment ({self.num_envs}), got shape "
+                             f"{actions.shape}")
+        try:
+            self._gather("check", [actions[start:stop] for start, stop in self._shards])
+        except Exception:
+            with contextlib.suppress(Exception):  # the first error is the one to see
+                self._gather("discard")  # nothing ran anywhere
+            raise
+        answers = self._gather("advance")
+        infos: dict[str, Any] = {}
+        for (start, _), answer in zip(self._shards, answers):
+            for i, info in enumerate(answer[4]):
+                infos = self._add_info(infos, info, start + i)
+        obs, rewards, terminations, truncations = (np.concatenate([a[k] for a in answers]) for k in range(4))
+        return obs, rewards, terminations, truncations, infos
+
+    def render(self) -> tuple[Any, ...]:
+        return tuple(x for frames in self._gather("render") for x in frames)
+
+    def call(self, name: str, *args: Any, **kwargs: Any) -> tuple[Any, ...]:
+        return tuple(x for part in self._gather("call", [(name, args, kwargs)] * len(self._shards)) for x in part)
+
+    def get_attr(self, name: str) -> tuple[Any, ...]:
+        return tuple(x for part in self._gather("get_attr", [name] * len(self._shards)) for x in part)
+
+    def set_attr(self, name: str, values: list[Any] | tuple[Any, ...] | Any) -> None:
+        if not isinstance(values, (list, tuple)):
+            values = [values] * self.num_envs
+        if len(values) != self.num_envs:
+            raise ValueError(f"values must be a list or tuple with length equal to the number of environments "
+                             f"({self.num_envs}), got length {len(values)}")
+        self._gather("set_attr", [(name, list(values[a:b])) for a, b in self._shards])
+
+    def close_extras(self, **kwargs: Any) -> None:
+        if getattr(self, "closed", True):
+            return
+        for pipe in self._pipes:
+            try:
+                pipe.send(("close", None))
+                if pipe.poll(10):  # an interrupted step's answer, or the close's: the join below waits for the rest
+                    pipe.recv()
+            except (EOFError, ConnectionError, BrokenPipeError):
+                pass
+        for process in self._processes:
+            process.join(timeout=10)
+            if process.is_alive():
+                process.terminate()
+        for pipe in self._pipes:
+            pipe.close()
+        self.closed = True
+
+    def __del__(self) -> None:
+        try:
+            self.close_extras()
+        except Exception:  # noqa: BLE001 -- interpreter shutdown
+            pass
+
+
+def _serve(pipe: Connection, env_fns: CloudpickleWrapper, first_index: int, num_threads: int) -> None:
+    """A worker: one ``ZPathILCVectorEnv`` of the shard's sub-environments, serving its pipe.
+    Ctrl-C is the main process's to handle (it closes the workers): a worker ignores it."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    env = None
+    pending: dict | None = None
+    while True:
+        try:
+            command, payload = pipe.recv()
+        except EOFError:  # the main process is gone
+            break
+        try:
+            if env is None:  # the first command is "describe": build the shard first
+                env = ZPathILCVectorEnv(env_fns.fn, num_threads=num_threads, first_index=first_index)
+            if command == "describe":
+                answer: Any = {"spaces": (env.single_observation_space, env.single_action_space),
+                               "metadata": dict(env.metadata), "render_mode": env.render_mode}
+            elif command == "reset":
+                seeds, options, run = payload
+                rows = env._reset_rows(seeds, options) if run else []
+                answer = (env._observations.copy(), rows)
+            elif command == "check":
+                pending, answer = env._check(payload), None
+            elif command == "discard":
+                pending, answer = None, None
+            elif command == "advance":
+                if pending is None:
+                    raise RuntimeError("advance without a checked step")
+                infos, pending = env._advance(pending), None
+                answer = (env._observations.copy(), env._rewards.copy(), env._terminations.copy(),
+                          env._truncations.copy(), infos)
+            elif command == "render":
+                answer = env.render()
+            elif command == "call":
+                name, args, kwargs = payload
+                answer = env.call(name, *args, **kwargs)
+            elif command == "get_attr":
+                answer = env.get_attr(payload)
+            elif command == "set_attr":
+                env.set_attr(*payload)
+                answer = None
+            elif command == "close":
+                env.close()
+                pipe.send(("ok", None))
+                break
+            else:
+                raise RuntimeError(f"unknown command {command!r}")
+        except Exception as exc:  # noqa: BLE001 -- sent to the main process, raised there
+            _send_error(pipe, exc)
+            continue
+        pipe.send(("ok", answer))
+    pipe.close()
+
+
+def _send_error(pipe: Connection, exc: Exception) -> None:
+    try:
+        pipe.send(("error", exc))
+    except Exception:  # noqa: BLE001 -- an exception that does not pickle: its text
+        pipe.send(("error", RuntimeError(f"{type(exc).__name__}: {exc}")))

@@ -1,0 +1,162 @@
+"""``ODV-ZPathILC-v0`` over worker processes (``make_vec(..., workers=W)``, ``ShardedILCVectorEnv``):
+the same vector environment as the in-process one -- every sub-environment, every info and mask,
+the autoresets, the reset masks, the errors -- with its sub-environments in W processes."""
+
+from __future__ import annotations
+
+import functools
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from test_vector import ILC, ILC_PATH, LIGHT_DRIVE, assert_same, run_both
+
+from baselines.vec_env import GymnasiumVecEnv
+from odv_env.envs.sharded import ShardedILCVectorEnv
+from odv_env.envs.vector import ZPathILCVectorEnv
+from odv_env.envs.zpath_ilc import ZPathILCEnv
+
+
+def mixed_fns():
+    """Two path lengths, a vehicle whose passes go NaN, a run that diverges: shards of uneven size."""
+    return [functools.partial(ZPathILCEnv, script=ILC_PATH, iterations=3),
+            functools.partial(ZPathILCEnv, script=ILC_PATH + "translate(0,1,1);", iterations=3),
+            functools.partial(ZPathILCEnv, script=ILC_PATH, config=LIGHT_DRIVE, iterations=3),
+            functools.partial(ZPathILCEnv, script=ILC_PATH, iterations=3, divergence_factor=1.01),
+            functools.partial(ZPathILCEnv, split="train", iterations=3)]
+
+
+@pytest.fixture
+def pair():
+    fns = mixed_fns()
+    sharded, local = ShardedILCVectorEnv(fns, workers=2), ZPathILCVectorEnv(fns, num_threads=1)
+    yield sharded, local
+    sharded.close()
+    local.close()
+
+
+def test_make_vec_with_workers_gives_the_sharded_env_and_checks_workers():
+    envs = gym.make_vec(ILC, num_envs=3, vectorization_mode="vector_entry_point", workers=3, iterations=2,
+                        script=ILC_PATH)
+    try:
+        assert isinstance(envs.unwrapped, ShardedILCVectorEnv) and envs.workers == 3
+        assert envs.metadata["autoreset_mode"] == gym.vector.AutoresetMode.NEXT_STEP
+        assert envs.single_action_space == gym.make(ILC).action_space
+        assert envs.observation_space.shape == (3, 25)
+    finally:
+        envs.close()
+    for bad in (0, 4, True, 1.5):
+        with pytest.raises(ValueError, match=r"workers must be an int in \[1, num_envs = 3\]"):
+            ShardedILCVectorEnv(mixed_fns()[:3], workers=bad)
+
+
+def test_sharded_equals_in_process_through_autoresets_failed_passes_and_divergence(pair):
+    sharded, local = pair
+    ended, _ = run_both(sharded, local, 9, seed=5, scale=1.0)
+    assert ended >= 4  # the failed and the diverging sub-envs terminated, the others truncated
+    assert_same(sharded.get_attr("iteration"), local.get_attr("iteration"))
+
+
+def test_sharded_reset_seeds_and_masks_as_in_process(pair):
+    sharded, local = pair
+    assert_same(sharded.reset(seed=[3, 8, 4, 5, 6]), local.reset(seed=[3, 8, 4, 5, 6]))
+    # unseeded: each sub-env goes on with its own stream; a mask in one shard, then in both
+    for mask in ([False, False, False, True, False], [True, False, False, False, True]):
+        mask = np.array(mask)
+        assert_same(sharded.reset(options={"reset_mask": mask}), local.reset(options={"reset_mask": mask}))
+        actions = np.full((5, 2), -0.5, np.float32)
+        assert_same(sharded.step(actions), local.step(actions))
+    with pytest.raises(ValueError, match="reset_mask"):
+        sharded.reset(options={"reset_mask": np.zeros(5, bool)})
+
+
+def test_a_bad_action_names_its_global_index_and_no_shard_runs(pair):
+    sharded, local = pair
+    assert_same(sharded.reset(seed=1), local.reset(seed=1))
+    passes = sharded.call("__getattribute__", "_trial")
+    bad = np.zeros((5, 2), np.float32)
+    bad[4, 1] = np.nan  # in the second shard; the first shard's actions are fine
+    with pytest.raises(ValueError, match="sub-environment 4: action must be finite"):
+        sharded.step(bad)
+    with pytest.raises(ValueError, match="sub-environment 4: action must be finite"):
+        local.step(bad)
+    assert [t.pass_count for t in sharded.call("__getattribute__", "_trial")] == [t.pass_count for t in passes]
+    with pytest.raises(ValueError, match="one row per sub-environment"):
+        sharded.step(np.zeros((4, 2), np.float32))
+    actions = np.full((5, 2), 0.25, np.float32)
+    assert_same(sharded.step(actions), local.step(actions))  # both carry on as if nothing had been asked
+
+
+def test_call_get_attr_set_attr_and_render_reach_every_sub_env():
+    fns = [functools.partial(ZPathILCEnv, script=ILC_PATH, iterations=2, render_mode="rgb_array")] * 3
+    sharded, local = ShardedILCVectorEnv(fns, workers=2), ZPathILCVectorEnv(fns)
+    try:
+        assert_same(sharded.reset(seed=2), local.reset(seed=2))
+        frames = sharded.render()
+        assert len(frames) == 3 and all(np.array_equal(a, b) for a, b in zip(frames, local.render()))
+        assert sharded.get_attr("noise_seed") == local.get_attr("noise_seed")
+        assert sharded.call("settings_to_action", 0.5, 0.295)[2].tolist() == [-0.5, pytest.approx(-0.41)]
+        sharded.set_attr("marker", [1, 2, 3])
+        assert sharded.get_attr("marker") == (1, 2, 3)
+        sharded.set_attr("marker", 7)
+        assert sharded.get_attr("marker") == (7, 7, 7)
+        with pytest.raises(ValueError, match="length equal to the number of environments"):
+            sharded.set_attr("marker", [1, 2])
+        with pytest.raises(AttributeError):
+            sharded.get_attr("no_such_attribute")
+        assert sharded.get_attr("marker") == (7, 7, 7)  # an error leaves the protocol in step
+    finally:
+        sharded.close()
+        local.close()
+    sharded.close()  # twice is fine
+    with pytest.raises(RuntimeError, match="closed"):
+        sharded.step(np.zeros((3, 2), np.float32))
+
+
+def test_a_dead_worker_is_named():
+    sharded = ShardedILCVectorEnv(mixed_fns()[:2], workers=2)
+    try:
+        sharded.reset(seed=0)
+        sharded._processes[1].kill()
+        with pytest.raises(RuntimeError, match="worker of sub-environments 1..1 died"):
+            sharded.step(np.zeros((2, 2), np.float32))
+    finally:
+        sharded.close()
+
+
+def test_sb3_adapter_trains_on_the_sharded_env():
+    venv = GymnasiumVecEnv(ShardedILCVectorEnv(mixed_fns()[:2], workers=2))
+    try:
+        venv.seed(3)
+        obs = venv.reset()
+        assert obs.shape == (2, 25)
+        for _ in range(3):
+            obs, rewards, dones, infos = venv.step(np.zeros((2, 2), np.float32))
+        assert dones.all() and all("terminal_observation" in info for info in infos)
+        assert venv.get_attr("iteration") == [0, 0]
+    finally:
+        venv.close()
+
+
+def test_an_interrupted_step_leaves_an_env_that_says_so_and_closes():
+    sharded = ShardedILCVectorEnv(mixed_fns()[:2], workers=2)
+    try:
+        sharded.reset(seed=0)
+        pipe = sharded._pipes[1]
+
+        class Interrupted:  # Ctrl-C while the main process waits for shard 1's answer
+            def __getattr__(self, name):
+                return getattr(pipe, name)
+
+            def recv(self):
+                raise KeyboardInterrupt
+
+        sharded._pipes[1] = Interrupted()
+        with pytest.raises(KeyboardInterrupt):
+            sharded.step(np.zeros((2, 2), np.float32))
+        sharded._pipes[1] = pipe
+        with pytest.raises(RuntimeError, match="interrupted during 'check'.*make a new one"):
+            sharded.step(np.zeros((2, 2), np.float32))
+    finally:
+        sharded.close()
+    assert not any(p.is_alive() for p in sharded._processes)
