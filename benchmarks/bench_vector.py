@@ -14,6 +14,10 @@ compare across runs; the script prints the load average too).
           checkpoints out of the way, so the figure is environment plus learning. ``--repeats``
           runs of each, in turns; medians of the rates and of the paired ratios.
 
+  KERNEL  ``odv_env.simulate_batch`` (8 passes a call, with its packing and noise drawing) on 2
+          numba threads against 1: how far the batched passes scale on this machine's two cores
+          (on a VM whose vCPUs share a host, under 2x); measured first, in the same run.
+
 Steps per second count sub-env steps, resets included as they come (next-step autoreset). The
 environments of one comparison are measured in turns: 3 x ``--repeats`` rounds, each giving every
 one a window of ``--seconds``/3, after a warm-up round that compiles the numba code; reported are
@@ -80,6 +84,32 @@ class Meter:
         return steps * (self.n or 1) / (time.perf_counter() - start)
 
 
+class KernelMeter:
+    """Passes/s of ``odv_env.simulate_batch`` (8 Z-path passes a call) on ``threads`` numba threads:
+    the batched passes' scaling from one core to two on this machine, measured in the same run."""
+
+    def __init__(self, threads: int) -> None:
+        import numba
+
+        self.numba, self.threads = numba, threads
+        self.trajectory = odv_env.zpath()
+
+    def window(self, seconds: float) -> float:
+        previous = self.numba.get_num_threads()
+        self.numba.set_num_threads(self.threads)
+        try:
+            start, passes = time.perf_counter(), 0
+            while passes == 0 or time.perf_counter() - start < seconds:
+                odv_env.simulate_batch(self.trajectory, batch_size=8)
+                passes += 8
+            return passes / (time.perf_counter() - start)
+        finally:
+            self.numba.set_num_threads(previous)
+
+    def close(self) -> None:
+        pass
+
+
 def interleaved(meters: dict[str, Meter], seconds: float, rounds: int) -> dict[str, dict[str, float]]:
     """Every meter measured in each of ``rounds`` rounds (after one warm-up round), in turn and in
     reversed order every other round, so a change in the machine's speed during the run hits them
@@ -120,6 +150,10 @@ def main(argv: list[str] | None = None) -> int:
         print(line, file=sys.stderr, flush=True)
 
     rounds = max(1, args.repeats) * 3
+    kernel = interleaved({"single": KernelMeter(1), "threads_2": KernelMeter(2)}, args.seconds / 3, rounds)
+    report["kernel"] = kernel
+    say(f"simulate_batch, 8 passes a call: 1 thread {kernel['single']['steps_per_s']:.0f} passes/s, 2 threads "
+        f"{kernel['threads_2']['steps_per_s']:.0f} passes/s = {kernel['threads_2']['x_single']:.2f} x")
     meters = {"single": Meter(ILC, None, 1.0), **{f"batched_{n}": Meter(ILC, n, 1.0) for n in (1, 2, 8, 32)},
               **{f"workers2_{n}": Meter(ILC, n, 1.0, workers=2) for n in (2, 8, 32)}}
     ilc = interleaved(meters, args.seconds / 3, rounds)

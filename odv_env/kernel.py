@@ -418,9 +418,21 @@ def _relative_columns(body, wheel):
 def run_passes(n, ref_pose, ref_vel, u_ff, noise, p, wheel_pos, body, wheel, pi_integral,
                   out_true, out_meas, out_error, out_u_fb, out_command, out_angle, out_speed, out_saturation):
     """Whole passes for a batch (leading axis b on every array), in parallel; pass b runs its first
-    n[b] periods (paths of different lengths share padded arrays; the padding is never read)."""
+    n[b] periods (paths of different lengths share padded arrays; the padding is never read).
+
+    Each pass runs on copies of its rows, written back at its end: views of the batch arrays all
+    share the batch array's reference count, which every call inside a pass updates atomically, so
+    two threads would fight over that one cache line all pass long (the kernel alone on 2 threads:
+    1.9x one thread with the copies, 1.7x without; the numbers are the same)."""
     for b in prange(u_ff.shape[0]):
         m = n[b]
-        run_periods(0, m, ref_pose[b, :m], ref_vel[b, :m], u_ff[b, :m], noise[b, :m], p[b], wheel_pos[b], body[b],
-                wheel[b], pi_integral[b], out_true[b, :m], out_meas[b, :m], out_error[b, :m], out_u_fb[b, :m],
-                out_command[b, :m], out_angle[b, :m], out_speed[b, :m], out_saturation[b, :m])
+        state = (body[b].copy(), wheel[b].copy(), pi_integral[b].copy())
+        outs = (np.empty_like(out_true[b, :m]), np.empty_like(out_meas[b, :m]), np.empty_like(out_error[b, :m]),
+                np.empty_like(out_u_fb[b, :m]), np.empty_like(out_command[b, :m]), np.empty_like(out_angle[b, :m]),
+                np.empty_like(out_speed[b, :m]), np.empty_like(out_saturation[b, :m]))
+        run_periods(0, m, ref_pose[b, :m].copy(), ref_vel[b, :m].copy(), u_ff[b, :m].copy(), noise[b, :m].copy(),
+                    p[b].copy(), wheel_pos[b].copy(), state[0], state[1], state[2], outs[0], outs[1], outs[2], outs[3],
+                    outs[4], outs[5], outs[6], outs[7])
+        body[b], wheel[b], pi_integral[b] = state
+        out_true[b, :m], out_meas[b, :m], out_error[b, :m], out_u_fb[b, :m] = outs[0], outs[1], outs[2], outs[3]
+        out_command[b, :m], out_angle[b, :m], out_speed[b, :m], out_saturation[b, :m] = outs[4], outs[5], outs[6], outs[7]

@@ -11,10 +11,11 @@ It is the same vector environment from outside: sub-environment i gives what it 
 in-process one (the same sub-environment code, the seeds and reset options passed through), the infos
 are gathered with Gymnasium's ``_add_info`` over the global indices exactly as ``SyncVectorEnv`` does,
 next-step autoreset happens in the shards, and ``render``, ``call``, ``get_attr`` and ``set_attr``
-reach every sub-environment. A step is two round trips: every shard checks its actions first
-(``ZPathILCVectorEnv._check``), and only when all of them are valid do the shards run (``_advance``),
-so a bad action -- named by its global sub-environment index -- leaves every shard as it was, as in
-the in-process env. What it cannot give is the sub-environment objects themselves (``envs``): they
+reach every sub-environment. A step is one round trip: the main process first checks every
+action as the sub-environment does (its own ``_check_action``, on a copy of sub-environment 0 made
+here, in ``ZPathILCVectorEnv._check``'s order), and only when all of them are valid do the shards
+run, so a bad action -- named by its global sub-environment index -- leaves every shard as it was,
+as in the in-process env. What it cannot give is the sub-environment objects themselves (``envs``): they
 live in the workers.
 
 Workers start with the ``forkserver`` method where there is one (``spawn`` elsewhere): forking a
@@ -24,7 +25,6 @@ process whose numba threads are running is unsafe. The env functions travel with
 
 from __future__ import annotations
 
-import contextlib
 import multiprocessing
 import signal
 from multiprocessing.connection import Connection
@@ -32,7 +32,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
-from gymnasium.vector.utils import CloudpickleWrapper, batch_space
+from gymnasium.vector.utils import CloudpickleWrapper, batch_space, iterate
 
 from .vector import ZPathILCVectorEnv, _seeds
 
@@ -79,6 +79,9 @@ class ShardedILCVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, n)
         self.metadata = {**shape["metadata"], "autoreset_mode": AutoresetMode.NEXT_STEP}
         self.render_mode = shape["render_mode"]
+        self._probe = env_fns[0]()  # its action check, so that a step needs one round trip
+        self._started = np.zeros(n, dtype=bool)  # reset at least once (a sub-env's own check)
+        self._autoreset = np.zeros(n, dtype=bool)  # resets on the next step instead of stepping
 
     # ------------------------------------------------------------------ the protocol
 
@@ -147,26 +150,43 @@ class ShardedILCVectorEnv(VectorEnv):
         for (start, _), (_, rows) in zip(self._shards, answers):
             for i, info in rows:
                 infos = self._add_info(infos, info, start + i)
+                self._started[start + i], self._autoreset[start + i] = True, False
         return np.concatenate([obs for obs, _ in answers]), infos
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        actions = np.asarray(actions)
-        if actions.shape[:1] != (self.num_envs,):
-            raise ValueError(f"actions must have one row per sub-environment ({self.num_envs}), got shape "
-                             f"{actions.shape}")
+        rows = self._checked(actions)
         try:
-            self._gather("check", [actions[start:stop] for start, stop in self._shards])
-        except Exception:
-            with contextlib.suppress(Exception):  # the first error is the one to see
-                self._gather("discard")  # nothing ran anywhere
-            raise
-        answers = self._gather("advance")
+            answers = self._gather("step", [rows[start:stop] for start, stop in self._shards])
+        except Exception as exc:
+            if self._broken or self.closed:
+                raise
+            self._broken = "step"  # a shard failed (died, or refused what the checks here passed): the others ran
+            raise RuntimeError(f"a shard failed in a step the others ran; close this env: {exc}") from exc
         infos: dict[str, Any] = {}
         for (start, _), answer in zip(self._shards, answers):
             for i, info in enumerate(answer[4]):
                 infos = self._add_info(infos, info, start + i)
         obs, rewards, terminations, truncations = (np.concatenate([a[k] for a in answers]) for k in range(4))
+        self._autoreset = terminations | truncations
         return obs, rewards, terminations, truncations, infos
+
+    def _checked(self, actions: Any) -> list[Any]:
+        """The actions' rows, each checked as ``ZPathILCVectorEnv._check`` checks it in a shard (in
+        the same order, by the sub-environment's own action check), so that no shard runs unless
+        every shard would: one round trip a step."""
+        rows = list(iterate(self.action_space, actions))
+        if len(rows) != self.num_envs:
+            raise ValueError(f"actions must have one row per sub-environment ({self.num_envs}), got {len(rows)}")
+        for i, row in enumerate(rows):
+            if self._autoreset[i]:
+                continue
+            if not self._started[i]:
+                raise RuntimeError("the episode is over (or reset() was never called): call reset() first")
+            try:
+                self._probe._check_action(row)
+            except ValueError as exc:
+                raise ValueError(f"sub-environment {i}: {exc}") from None
+        return rows
 
     def render(self) -> tuple[Any, ...]:
         return tuple(x for frames in self._gather("render") for x in frames)
@@ -215,7 +235,6 @@ def _serve(pipe: Connection, env_fns: CloudpickleWrapper, first_index: int, num_
     Ctrl-C is the main process's to handle (it closes the workers): a worker ignores it."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     env = None
-    pending: dict | None = None
     while True:
         try:
             command, payload = pipe.recv()
@@ -231,14 +250,8 @@ def _serve(pipe: Connection, env_fns: CloudpickleWrapper, first_index: int, num_
                 seeds, options, run = payload
                 rows = env._reset_rows(seeds, options) if run else []
                 answer = (env._observations.copy(), rows)
-            elif command == "check":
-                pending, answer = env._check(payload), None
-            elif command == "discard":
-                pending, answer = None, None
-            elif command == "advance":
-                if pending is None:
-                    raise RuntimeError("advance without a checked step")
-                infos, pending = env._advance(pending), None
+            elif command == "step":
+                infos = env._advance(env._check(payload))
                 answer = (env._observations.copy(), env._rewards.copy(), env._terminations.copy(),
                           env._truncations.copy(), infos)
             elif command == "render":

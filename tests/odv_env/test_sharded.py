@@ -72,6 +72,9 @@ def test_sharded_reset_seeds_and_masks_as_in_process(pair):
 
 def test_a_bad_action_names_its_global_index_and_no_shard_runs(pair):
     sharded, local = pair
+    for env in pair:  # the checks are made in the main process, so they must say what a shard says
+        with pytest.raises(RuntimeError, match=r"reset\(\) was never called"):
+            env.step(np.zeros((5, 2), np.float32))
     assert_same(sharded.reset(seed=1), local.reset(seed=1))
     passes = sharded.call("__getattribute__", "_trial")
     bad = np.zeros((5, 2), np.float32)
@@ -81,8 +84,11 @@ def test_a_bad_action_names_its_global_index_and_no_shard_runs(pair):
     with pytest.raises(ValueError, match="sub-environment 4: action must be finite"):
         local.step(bad)
     assert [t.pass_count for t in sharded.call("__getattribute__", "_trial")] == [t.pass_count for t in passes]
-    with pytest.raises(ValueError, match="one row per sub-environment"):
-        sharded.step(np.zeros((4, 2), np.float32))
+    for env in pair:
+        with pytest.raises(ValueError, match="one row per sub-environment"):
+            env.step(np.zeros((4, 2), np.float32))
+        with pytest.raises(ValueError, match=r"sub-environment 0: action must have shape \(2,\)"):
+            env.step(np.zeros((5, 3), np.float32))
     actions = np.full((5, 2), 0.25, np.float32)
     assert_same(sharded.step(actions), local.step(actions))  # both carry on as if nothing had been asked
 
@@ -120,6 +126,8 @@ def test_a_dead_worker_is_named():
         sharded._processes[1].kill()
         with pytest.raises(RuntimeError, match="worker of sub-environments 1..1 died"):
             sharded.step(np.zeros((2, 2), np.float32))
+        with pytest.raises(RuntimeError, match="interrupted during 'step'"):  # the other shard ran: not usable
+            sharded.step(np.zeros((2, 2), np.float32))
     finally:
         sharded.close()
 
@@ -155,7 +163,7 @@ def test_an_interrupted_step_leaves_an_env_that_says_so_and_closes():
         with pytest.raises(KeyboardInterrupt):
             sharded.step(np.zeros((2, 2), np.float32))
         sharded._pipes[1] = pipe
-        with pytest.raises(RuntimeError, match="interrupted during 'check'.*make a new one"):
+        with pytest.raises(RuntimeError, match="interrupted during 'step'.*make a new one"):
             sharded.step(np.zeros((2, 2), np.float32))
     finally:
         sharded.close()
