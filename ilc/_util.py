@@ -73,12 +73,18 @@ def check_real(
 
 def _check_plain(value: Any, low: float, high: float, low_open: bool, high_open: bool,
                  integer: bool) -> np.ndarray | None:
-    """The hot path of :func:`check_real`: a plain float/int or a short tuple of them, all valid.
+    """The hot path of :func:`check_real`: a plain float/int, or a short tuple or 1-D array of them,
+    all valid.
 
     Returns None whenever anything is unusual (another type, a bad value), and the full check then
     runs and reports it; so this only ever accepts what the full check accepts.
     """
-    items = value if type(value) is tuple else (value,)
+    if type(value) is np.ndarray:  # a short per-axis array (a Settings field, say)
+        if value.ndim != 1 or value.dtype.kind not in "iuf":
+            return None
+        items = value.tolist()
+    else:
+        items = value if type(value) is tuple else (value,)
     if not items or len(items) > 8:
         return None
     for v in items:
@@ -88,7 +94,7 @@ def _check_plain(value: Any, low: float, high: float, low_open: bool, high_open:
             return None
         if (v <= low if low_open else v < low) or (v >= high if high_open else v > high):
             return None
-    return np.array(items if type(value) is tuple else value, dtype=float)
+    return np.array(items if type(value) in (tuple, np.ndarray) else value, dtype=float)
 
 
 def frozen_param(value: Any, name: str, **limits: Any) -> float | tuple[float, ...] | int | tuple[int, ...]:
