@@ -341,9 +341,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-episodes", type=_count, default=None, help="episodes per evaluation (default 10)")
     p.add_argument("--checkpoint-freq", type=_count, default=None, help="checkpoint every N steps (default 2000)")
     p.add_argument("--vec-env", choices=("batched", "subproc", "dummy"), default=None,
-                   help="batched: the native vector env on all cores (the default for ODV-ZPath-v0); subproc: a "
-                        "process per env; dummy: one after another (the default for ODV-ZPathILC-v0: fastest there, "
-                        "see the Speed guide, docs/speed.md)")
+                   help="batched: the native vector env on all cores (the default for both ids: fastest there, "
+                        "see the Speed guide, docs/speed.md); subproc: a process per env; dummy: one after another "
+                        "(the default for ids without a native vector env)")
     p.add_argument("--json", action="store_true")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr (--json implies it)")
     p.set_defaults(handler=cmd_train)

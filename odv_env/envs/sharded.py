@@ -2,10 +2,11 @@
 
 ``ZPathILCVectorEnv`` runs its N passes in one kernel call on numba's threads, but the bookkeeping
 around them (the settings, the records, the observations) on the calling thread alone: with 2 cores
-the second idles through it, about a third of a step at N = 8 (docs/speed.md). ``ShardedILCVectorEnv``
-splits the N sub-environments into W shards of consecutive indices, each a ``ZPathILCVectorEnv`` in a
-worker process of its own that runs its passes on one thread (one kernel call per shard), so the
-bookkeeping runs on every core too.
+the second idles through it, about 40 % of a step at N = 8. ``ShardedILCVectorEnv`` splits the N
+sub-environments into W shards of consecutive indices, each a ``ZPathILCVectorEnv`` in a worker
+process of its own that runs its passes on one thread (one kernel call per shard), so the
+bookkeeping runs on every core too; docs/speed.md says where that pays (large shards) and where
+it does not.
 
 It is the same vector environment from outside: sub-environment i gives what it gives in the
 in-process one (the same sub-environment code, the seeds and reset options passed through), the infos
@@ -19,8 +20,9 @@ as in the in-process env. What it cannot give is the sub-environment objects the
 live in the workers.
 
 Workers start with the ``forkserver`` method where there is one (``spawn`` elsewhere): forking a
-process whose numba threads are running is unsafe. The env functions travel with cloudpickle, as in
-``gymnasium.vector.AsyncVectorEnv``.
+process whose numba threads are running is unsafe. So, as with any such vector env, a script that
+makes one needs the ``if __name__ == "__main__":`` guard. The env functions travel with
+cloudpickle, as in ``gymnasium.vector.AsyncVectorEnv``.
 """
 
 from __future__ import annotations

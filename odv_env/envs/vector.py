@@ -15,6 +15,8 @@ seeding, ``render``, ``call``/``get_attr``/``set_attr`` and the vector info conv
     (``odv_env.run_trials``, a prange over the passes), and the N observations' spectral features
     as one FFT call; each sub-environment then books its pass. The same functions as the single
     environment on the same numbers, so sub-environment i gives exactly what it gives alone.
+    ``make_vec(..., workers=W)`` spreads W such envs over worker processes
+    (``odv_env.envs.sharded``), so that the bookkeeping runs on every core too.
 
 ``ZPathVectorEnv`` (``ODV-ZPath-v0``)
     A step is one 0.01 s control period, ~1 us of kernel work: stepping sub-environments one by
