@@ -212,7 +212,7 @@ def cmd_tune_rules(args: argparse.Namespace) -> int:
         out.unlink()
     tracks = tuple(args.tracks.split(",")) if args.tracks else tuning.TUNED_TRACKS
     families = tuple(args.families.split(",")) if args.families else None
-    document = tuning.tune_rules(tracks, families, out=out, log=_log)
+    document = tuning.tune_rules(tracks, families, out=out, log=_log, show_progress=_show_progress(args))
     _emit(args, document, f"tuned {len(document['results'])} rule(s) -> {out}")
     return 0
 
@@ -368,6 +368,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--families", default=None, help="comma-separated (default all)")
     p.add_argument("--overwrite", action="store_true", help="re-tune everything (otherwise resume the cache)")
     p.add_argument("--json", action="store_true")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr (--json implies it)")
     p.set_defaults(handler=cmd_tune_rules)
 
     p = add("benchmark", help="benchmark v2: every track, tuned rules against learned tuners (rliable statistics)")

@@ -32,6 +32,7 @@ from odv_env.tracks import TRACKS
 
 from .episodes import run_track
 from .io import read_json, write_json
+from .parallel import progress
 from .rules import FAMILIES
 
 CACHE = Path(__file__).parent / "policies" / "tuned_rules.json"
@@ -135,22 +136,25 @@ def tune_norm_optimal(log: Callable[[str], Any] | None = None) -> dict[str, Any]
 
 
 def tune_rules(tracks: tuple[str, ...] = TUNED_TRACKS, families: tuple[str, ...] | None = None,
-               out: Path | None = CACHE, log: Callable[[str], Any] | None = None) -> dict[str, Any]:
-    """Tune every family on every track (test sealed throughout); write the cache."""
+               out: Path | None = CACHE, log: Callable[[str], Any] | None = None,
+               show_progress: bool = False) -> dict[str, Any]:
+    """Tune every family on every track (test sealed throughout); write the cache. ``show_progress``:
+    a bar of the (track, family) searches on stderr."""
     families = tuple(FAMILIES) if families is None else families
     previous = read_json(out, "tuned rules") if out is not None and Path(out).exists() else {}
     results = dict(previous.get("results", {})) if previous.get("key") == search_key() else {}
+    todo = [(track, family) for track in tracks for family in families
+            if f"{track}/{family}" not in results and (family != "norm-optimal" or track == "short")]
+    bar = progress(len(todo), "tune-rules: searches", show_progress)
     with sealed("test"):
-        for track in tracks:
-            for family in families:
-                key = f"{track}/{family}"
-                if key in results or (family == "norm-optimal" and track != "short"):
-                    continue
-                results[key] = (tune_norm_optimal(log) if family == "norm-optimal"
-                                else tune_family(family, track, budget=TRACK_BUDGET.get(track, BUDGET_EPISODES), log=log))
-                document = {"key": search_key(), "results": results}
-                if out is not None:
-                    write_json(out, document)  # after each family: an interrupted run keeps what it tuned
+        for track, family in todo:
+            results[f"{track}/{family}"] = (
+                tune_norm_optimal(log) if family == "norm-optimal"
+                else tune_family(family, track, budget=TRACK_BUDGET.get(track, BUDGET_EPISODES), log=log))
+            if out is not None:  # after each family: an interrupted run keeps what it tuned
+                write_json(out, {"key": search_key(), "results": results})
+            bar.update(1)
+    bar.close()
     return {"key": search_key(), "results": results}
 
 

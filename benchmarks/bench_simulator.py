@@ -3,7 +3,10 @@
 Reports (best of several repeats, after a warm-up that compiles the kernel):
   - 3001 steps of CartPole-v1 through gymnasium.make (the reference);
   - one default Z-path pass (3001 control periods) with simulate_pass, and its ratio to the reference;
-  - batched passes per second with simulate_batch on one thread and on all threads, and their ratio.
+  - batched passes per second with simulate_batch on one thread and on all threads, and their ratio;
+  - the same for the batch kernel alone (``odv_env.kernel.run_passes`` on arrays packed once, the
+    state reset between calls): how the passes themselves scale, without simulate_batch's packing
+    and noise drawing in Python.
 Usage: python benchmarks/bench_simulator.py [--repeats 7] [--batch 32] [--json]
 """
 
@@ -42,6 +45,34 @@ def cartpole_3001_steps() -> None:
     env.close()
 
 
+def kernel_only(trajectory, batch: int, threads: int, repeats: int) -> tuple[float, float]:
+    """Best time of ``kernel.run_passes`` on one thread and on ``threads``, measured in turns, on
+    the arrays ``simulate_batch`` packs (captured once; the state arrays fresh for every call)."""
+    from odv_env import kernel
+
+    captured: list[np.ndarray] = []
+    run_passes = kernel.run_passes
+    kernel.run_passes = lambda *arrays: (captured.extend(np.array(a) for a in arrays), run_passes(*arrays))
+    try:
+        odv_env.simulate_batch(trajectory, batch_size=batch)
+    finally:
+        kernel.run_passes = run_passes
+
+    def once() -> float:
+        arrays = [a.copy() for a in captured]
+        start = time.perf_counter()
+        run_passes(*arrays)
+        return time.perf_counter() - start
+
+    times: dict[int, list[float]] = {1: [], threads: []}
+    for r in range(repeats):
+        for t in (1, threads) if r % 2 else (threads, 1):
+            numba.set_num_threads(t)
+            times[t].append(once())
+    numba.set_num_threads(threads)
+    return min(times[1]), min(times[threads])
+
+
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=7)
@@ -61,6 +92,7 @@ def main(argv: list[str] | None = None) -> dict:
     batch_1 = best_of(lambda: odv_env.simulate_batch(trajectory, batch_size=args.batch), max(2, args.repeats // 2))
     numba.set_num_threads(threads)
     batch_n = best_of(lambda: odv_env.simulate_batch(trajectory, batch_size=args.batch), max(2, args.repeats // 2))
+    kernel_1, kernel_n = kernel_only(trajectory, args.batch, threads, max(2, args.repeats // 2))
     report = {
         "cpu_count": os.cpu_count(),
         "numba_threads": threads,
@@ -71,6 +103,9 @@ def main(argv: list[str] | None = None) -> dict:
         "batch_passes_per_s_1_thread": args.batch / batch_1,
         f"batch_passes_per_s_{threads}_threads": args.batch / batch_n,
         "batch_speedup": batch_1 / batch_n,
+        "kernel_passes_per_s_1_thread": args.batch / kernel_1,
+        f"kernel_passes_per_s_{threads}_threads": args.batch / kernel_n,
+        "kernel_speedup": kernel_1 / kernel_n,
     }
     if args.json:
         print(json.dumps(report, indent=2))
@@ -79,6 +114,8 @@ def main(argv: list[str] | None = None) -> dict:
         print(f"Z-path pass (3001 periods):     {1e3 * one_pass:8.2f} ms = {one_pass / cartpole:.3f} x reference (goal <= 0.15)")
         print(f"batched passes, 1 thread:       {args.batch / batch_1:8.1f} passes/s")
         print(f"batched passes, {threads} threads:      {args.batch / batch_n:8.1f} passes/s = {batch_1 / batch_n:.2f} x (goal >= 1.8)")
+        print(f"batch kernel alone, 1 thread:   {args.batch / kernel_1:8.1f} passes/s")
+        print(f"batch kernel alone, {threads} threads:  {args.batch / kernel_n:8.1f} passes/s = {kernel_1 / kernel_n:.2f} x")
     return report
 
 

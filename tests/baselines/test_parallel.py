@@ -58,3 +58,19 @@ def test_evaluate_shows_a_progress_bar_unless_told_not_to(capsys):
     assert cli.main(argv + ["--json"]) == 0
     captured = capsys.readouterr()
     assert "episodes:" not in captured.err and json.loads(captured.out)["tuner"] == "paper"
+
+
+def test_tune_rules_shows_a_progress_bar_unless_told_not_to(capsys, monkeypatch, tmp_path):
+    from baselines import tuning
+
+    monkeypatch.setattr(tuning, "tune_family", lambda family, track, budget, log: {"family": family, "track": track})
+    argv = ["tune-rules", "--out", str(tmp_path / "t.json"), "--tracks", "short", "--families", "constant,sa",
+            "--overwrite"]
+    assert cli.main(argv) == 0
+    assert "tune-rules: searches" in capsys.readouterr().err
+    assert cli.main(argv + ["--no-progress"]) == 0
+    assert "tune-rules: searches" not in capsys.readouterr().err
+    assert cli.main(argv + ["--json"]) == 0
+    captured = capsys.readouterr()
+    assert "tune-rules: searches" not in captured.err and set(json.loads(captured.out)["results"]) == {
+        "short/constant", "short/sa"}
