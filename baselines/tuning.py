@@ -21,6 +21,7 @@ benchmark warns, uses the cached constants and marks its rows ``rules_stale``;
 from __future__ import annotations
 
 import math
+import sys
 import time
 from pathlib import Path
 from typing import Any, Callable
@@ -145,16 +146,15 @@ def tune_rules(tracks: tuple[str, ...] = TUNED_TRACKS, families: tuple[str, ...]
     results = dict(previous.get("results", {})) if previous.get("key") == search_key() else {}
     todo = [(track, family) for track in tracks for family in families
             if f"{track}/{family}" not in results and (family != "norm-optimal" or track == "short")]
-    bar = progress(len(todo), "tune-rules: searches", show_progress)
-    with sealed("test"):
+    with progress(len(todo), "tune-rules: searches", show_progress) as bar, sealed("test"):
+        say = (lambda line: bar.write(line, file=sys.stderr)) if log is not None and show_progress else log
         for track, family in todo:
             results[f"{track}/{family}"] = (
-                tune_norm_optimal(log) if family == "norm-optimal"
-                else tune_family(family, track, budget=TRACK_BUDGET.get(track, BUDGET_EPISODES), log=log))
+                tune_norm_optimal(say) if family == "norm-optimal"
+                else tune_family(family, track, budget=TRACK_BUDGET.get(track, BUDGET_EPISODES), log=say))
             if out is not None:  # after each family: an interrupted run keeps what it tuned
                 write_json(out, {"key": search_key(), "results": results})
             bar.update(1)
-    bar.close()
     return {"key": search_key(), "results": results}
 
 

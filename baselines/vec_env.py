@@ -15,8 +15,10 @@ kernel call) train SB3 models:
   takes them, so sub-env i sees what it sees in a ``DummyVecEnv`` made by ``make_vec_env(seed=s)``.
 
 ``env_method``/``get_attr``/``set_attr`` go to the sub-environments through the vector env's
-``call``/``get_attr``/``set_attr``. Wrap it in ``VecMonitor`` for episode statistics (SB3's
-``make_vec_env`` puts a ``Monitor`` on each env; a vector env has none).
+``call``/``get_attr``/``set_attr`` (for a vector env over worker processes, ``make_vec(...,
+workers=W)``, ``env_method`` and ``set_attr`` reach all sub-envs at once, not some). Wrap it in
+``VecMonitor`` for episode statistics (SB3's ``make_vec_env`` puts a ``Monitor`` on each env; a
+vector env has none).
 """
 
 from __future__ import annotations
@@ -112,28 +114,42 @@ class GymnasiumVecEnv(VecEnv):
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
         return self._pick(self.venv.get_attr(attr_name), indices)
 
-    def _sub_envs(self) -> list[Any]:
-        """The sub-env objects (a SyncVectorEnv's ``envs``, as this project's vector envs have)."""
-        envs = getattr(self.venv.unwrapped, "envs", None)
-        if envs is None:
-            raise NotImplementedError(f"{type(self.venv.unwrapped).__name__} does not expose its sub-envs "
-                                      "(no .envs): set_attr/env_method/env_is_wrapped need them")
-        return envs
+    def _sub_envs(self) -> list[Any] | None:
+        """The sub-env objects (a SyncVectorEnv's ``envs``, as the in-process vector envs have), or
+        None for a vector env whose sub-envs live elsewhere (``workers=W``: in worker processes)."""
+        return getattr(self.venv.unwrapped, "envs", None)
+
+    def _all(self, indices: VecEnvIndices, what: str) -> None:
+        if list(self._get_indices(indices)) != list(range(self.num_envs)):
+            raise NotImplementedError(f"{type(self.venv.unwrapped).__name__} keeps its sub-envs in other processes: "
+                                      f"{what} reaches all of them at once (indices=None), not some")
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
         envs = self._sub_envs()  # SyncVectorEnv's set_attr sets all; SB3 may name some
+        if envs is None:
+            self._all(indices, "set_attr")
+            self.venv.set_attr(attr_name, [value] * self.num_envs)
+            return
         for i in self._get_indices(indices):
             setattr(envs[i], attr_name, value)
 
     def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
                    **method_kwargs: Any) -> list[Any]:
         envs = self._sub_envs()
+        if envs is None:
+            self._all(indices, "env_method")
+            return list(self.venv.call(method_name, *method_args, **method_kwargs))
         if hasattr(self.venv, "_sync"):  # the per-period env keeps its sub-envs' positions itself
             self.venv._sync()
         return [getattr(envs[i], method_name)(*method_args, **method_kwargs) for i in self._get_indices(indices)]
 
     def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
         envs = self._sub_envs()
+        if envs is None:
+            if not getattr(self.venv.unwrapped, "unwrapped_sub_envs", False):
+                raise NotImplementedError(f"{type(self.venv.unwrapped).__name__} does not expose its sub-envs "
+                                          "(no .envs): env_is_wrapped cannot look at them")
+            return [False] * len(list(self._get_indices(indices)))
         out = []
         for i in self._get_indices(indices):
             env, wrapped = envs[i], False

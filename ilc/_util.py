@@ -87,9 +87,10 @@ def _check_plain(value: Any, low: float, high: float, low_open: bool, high_open:
         items = value if type(value) is tuple else (value,)
     if not items or len(items) > 8:
         return None
-    for v in items:
-        if type(v) not in (float, int):
+    for item in items:
+        if type(item) not in (float, int) or abs(item) > 1e300:  # huge ints: the full check's business
             return None
+        v = float(item)  # compared as the full check compares them: as the floats returned
         if not math.isfinite(v) or (integer and v != int(v)):
             return None
         if (v <= low if low_open else v < low) or (v >= high if high_open else v > high):

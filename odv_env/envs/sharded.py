@@ -17,7 +17,8 @@ action as the sub-environment does (its own ``_check_action``, on a copy of sub-
 here, in ``ZPathILCVectorEnv._check``'s order), and only when all of them are valid do the shards
 run, so a bad action -- named by its global sub-environment index -- leaves every shard as it was,
 as in the in-process env. What it cannot give is the sub-environment objects themselves (``envs``): they
-live in the workers.
+live in the workers, so ``get_attr`` returns copies of their values, ``set_attr`` sets copies (one
+per worker), and a warning a sub-environment gives is printed by its worker.
 
 Workers start with the ``forkserver`` method where there is one (``spawn`` elsewhere): forking a
 process whose numba threads are running is unsafe. So, as with any such vector env, a script that
@@ -30,6 +31,7 @@ from __future__ import annotations
 import multiprocessing
 import signal
 from multiprocessing.connection import Connection
+from multiprocessing.reduction import ForkingPickler
 from typing import Any, Callable, Sequence
 
 import numpy as np
@@ -44,18 +46,23 @@ __all__ = ["ShardedILCVectorEnv"]
 class ShardedILCVectorEnv(VectorEnv):
     """N ``ZPathILCEnv`` sub-environments over ``workers`` processes (see the module docstring)."""
 
+    unwrapped_sub_envs = True
+    """Its sub-environments are bare ``ZPathILCEnv`` (``ZPathILCVectorEnv`` takes no wrapped ones):
+    what ``baselines.vec_env.GymnasiumVecEnv.env_is_wrapped`` answers without reaching them."""
+
     def __init__(self, env_fns: Sequence[Callable[[], Any]], workers: int = 2, num_threads: int = 1,
                  context: str | None = None) -> None:
         """``num_threads``: numba threads per worker (1: the workers are the parallelism);
         ``context``: a ``multiprocessing`` start method (default forkserver, else spawn)."""
         self._pipes: list[Connection] = []
         self._processes: list[Any] = []
+        self._probe: Any = None
         self.closed, self._broken = False, ""
         env_fns = list(env_fns)
         n = len(env_fns)
         if not (isinstance(workers, (int, np.integer)) and not isinstance(workers, bool) and 1 <= workers <= n):
             raise ValueError(f"workers must be an int in [1, num_envs = {n}], got {workers!r}")
-        if not (isinstance(num_threads, (int, np.integer)) and num_threads >= 1):
+        if not (isinstance(num_threads, (int, np.integer)) and not isinstance(num_threads, bool) and num_threads >= 1):
             raise ValueError(f"num_threads must be an int >= 1, got {num_threads!r}")
         if context is None:
             context = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
@@ -63,25 +70,30 @@ class ShardedILCVectorEnv(VectorEnv):
         self.num_envs, self.workers, self.num_threads = n, int(workers), int(num_threads)
         bounds = np.linspace(0, n, self.workers + 1).round().astype(int)
         self._shards = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:])]
-        for start, stop in self._shards:
-            parent, child = ctx.Pipe()
-            process = ctx.Process(target=_serve, name=f"ShardedILCVectorEnv-{start}-{stop}", daemon=True,
-                                  args=(child, CloudpickleWrapper(env_fns[start:stop]), start, self.num_threads))
-            process.start()
-            child.close()
-            self._pipes.append(parent)
-            self._processes.append(process)
         try:
-            shape = self._gather("describe")[0]
+            for start, stop in self._shards:
+                parent, child = ctx.Pipe()
+                process = ctx.Process(target=_serve, name=f"ShardedILCVectorEnv-{start}-{stop}", daemon=True,
+                                      args=(child, CloudpickleWrapper(env_fns[start:stop]), start, self.num_threads))
+                process.start()
+                child.close()
+                self._pipes.append(parent)
+                self._processes.append(process)
+            shapes = self._gather("describe")
+            for (start, _), shape in zip(self._shards[1:], shapes[1:]):  # SyncVectorEnv's check, across shards
+                for name, mine, first in zip(("observation", "action"), shape["spaces"], shapes[0]["spaces"]):
+                    if mine != first:
+                        raise RuntimeError(f"ShardedILCVectorEnv: sub-environment {start}'s {name} space {mine} "
+                                           f"differs from sub-environment 0's {first}")
+            self._probe = env_fns[0]()  # its action check, so that a step needs one round trip
         except BaseException:
             self.close_extras()
             raise
-        self.single_observation_space, self.single_action_space = shape["spaces"]
+        self.single_observation_space, self.single_action_space = shapes[0]["spaces"]
         self.observation_space = batch_space(self.single_observation_space, n)
         self.action_space = batch_space(self.single_action_space, n)
-        self.metadata = {**shape["metadata"], "autoreset_mode": AutoresetMode.NEXT_STEP}
-        self.render_mode = shape["render_mode"]
-        self._probe = env_fns[0]()  # its action check, so that a step needs one round trip
+        self.metadata = {**shapes[0]["metadata"], "autoreset_mode": AutoresetMode.NEXT_STEP}
+        self.render_mode = shapes[0]["render_mode"]
         self._started = np.zeros(n, dtype=bool)  # reset at least once (a sub-env's own check)
         self._autoreset = np.zeros(n, dtype=bool)  # resets on the next step instead of stepping
 
@@ -95,40 +107,49 @@ class ShardedILCVectorEnv(VectorEnv):
 
     def _gather(self, command: str, payloads: Sequence[Any] | None = None) -> list[Any]:
         """Send ``command`` to every shard and collect their answers; the first shard's error is
-        raised once every shard has answered (no answer is left in a pipe)."""
+        raised once every shard has answered."""
+        answers, error = self._exchange(command, payloads)
+        if error is not None:
+            raise error
+        return answers
+
+    def _exchange(self, command: str, payloads: Sequence[Any] | None) -> tuple[list[Any], BaseException | None]:
+        """Every shard's answer to ``command`` (None where it failed) and the first error. The
+        messages are pickled before any is sent, so a payload that does not pickle leaves every
+        pipe as it was; whatever else goes wrong between the first send and the last answer (a
+        Ctrl-C, an answer that does not unpickle) leaves answers in the pipes, so the env refuses
+        any further use."""
         if self.closed:
             raise RuntimeError("ShardedILCVectorEnv is closed")
         if self._broken:
             raise RuntimeError(f"ShardedILCVectorEnv was interrupted during {self._broken!r}: its workers may be "
                                "mid-step; close it and make a new one")
-        try:
-            return self._exchange(command, payloads)
-        except BaseException as exc:
-            if not isinstance(exc, Exception):  # KeyboardInterrupt: answers may be left in the pipes
-                self._broken = command
-            raise
-
-    def _exchange(self, command: str, payloads: Sequence[Any] | None) -> list[Any]:
+        messages = [ForkingPickler.dumps((command, None if payloads is None else payloads[shard]))
+                    for shard in range(len(self._pipes))]
         error: BaseException | None = None
-        sent = []
-        for shard, pipe in enumerate(self._pipes):
-            try:
-                pipe.send((command, None if payloads is None else payloads[shard]))
-                sent.append(shard)
-            except (BrokenPipeError, ConnectionError):
-                error = error or self._dead(shard)
         answers: list[Any] = [None] * len(self._pipes)
-        for shard in sent:
-            try:
-                status, answers[shard] = self._pipes[shard].recv()
-            except (EOFError, ConnectionError):
-                error = error or self._dead(shard)
-                continue
-            if status == "error":
-                error = error or answers[shard]
-        if error is not None:
-            raise error
-        return answers
+        try:
+            sent = []
+            for shard, (pipe, message) in enumerate(zip(self._pipes, messages)):
+                try:
+                    pipe.send_bytes(message)
+                    sent.append(shard)
+                except (BrokenPipeError, ConnectionError):
+                    error = error or self._dead(shard)
+            for shard in sent:
+                try:
+                    status, value = self._pipes[shard].recv()
+                except (EOFError, ConnectionError):
+                    error = error or self._dead(shard)
+                    continue
+                if status == "error":
+                    error = error or value
+                else:
+                    answers[shard] = value
+        except BaseException:
+            self._broken = command
+            raise
+        return answers, error
 
     # ------------------------------------------------------------------ gymnasium API
 
@@ -136,23 +157,29 @@ class ShardedILCVectorEnv(VectorEnv):
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         seeds = _seeds(seed, self.num_envs)
         options = dict(options) if options is not None else None
-        mask = None if options is None else options.pop("reset_mask", None)
-        if mask is not None and not (isinstance(mask, np.ndarray) and mask.shape == (self.num_envs,)
-                                     and mask.dtype == np.bool_ and mask.any()):
-            raise ValueError(f"options['reset_mask'] must be a bool array of shape ({self.num_envs},) with a "
-                             f"True entry, got {mask!r}")
+        mask = None
+        if options is not None and "reset_mask" in options:
+            mask = options.pop("reset_mask")
+            if not (isinstance(mask, np.ndarray) and mask.shape == (self.num_envs,) and mask.dtype == np.bool_
+                    and mask.any()):
+                raise ValueError(f"options['reset_mask'] must be a bool array of shape ({self.num_envs},) with a "
+                                 f"True entry, got {mask!r}")
         payloads = []
         for start, stop in self._shards:
             part = dict(options) if options is not None else None
             if mask is not None:  # a shard with nothing to reset only reports its observations
                 part = {**(part or {}), "reset_mask": mask[start:stop].copy()} if mask[start:stop].any() else None
             payloads.append((seeds[start:stop], part, mask is None or bool(mask[start:stop].any())))
-        answers = self._gather("reset", payloads)
+        answers, error = self._exchange("reset", payloads)
+        for (start, _), answer in zip(self._shards, answers):  # what the shards that answered did
+            for i, _info in answer[1] if answer is not None else ():
+                self._started[start + i], self._autoreset[start + i] = True, False
+        if error is not None:
+            raise error
         infos: dict[str, Any] = {}
         for (start, _), (_, rows) in zip(self._shards, answers):
             for i, info in rows:
                 infos = self._add_info(infos, info, start + i)
-                self._started[start + i], self._autoreset[start + i] = True, False
         return np.concatenate([obs for obs, _ in answers]), infos
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
@@ -164,12 +191,12 @@ class ShardedILCVectorEnv(VectorEnv):
                 raise
             self._broken = "step"  # a shard failed (died, or refused what the checks here passed): the others ran
             raise RuntimeError(f"a shard failed in a step the others ran; close this env: {exc}") from exc
+        obs, rewards, terminations, truncations = (np.concatenate([a[k] for a in answers]) for k in range(4))
+        self._autoreset = terminations | truncations
         infos: dict[str, Any] = {}
         for (start, _), answer in zip(self._shards, answers):
             for i, info in enumerate(answer[4]):
                 infos = self._add_info(infos, info, start + i)
-        obs, rewards, terminations, truncations = (np.concatenate([a[k] for a in answers]) for k in range(4))
-        self._autoreset = terminations | truncations
         return obs, rewards, terminations, truncations, infos
 
     def _checked(self, actions: Any) -> list[Any]:
@@ -221,8 +248,11 @@ class ShardedILCVectorEnv(VectorEnv):
             process.join(timeout=10)
             if process.is_alive():
                 process.terminate()
+                process.join(timeout=5)
         for pipe in self._pipes:
             pipe.close()
+        if self._probe is not None:
+            self._probe.close()
         self.closed = True
 
     def __del__(self) -> None:
@@ -272,15 +302,20 @@ def _serve(pipe: Connection, env_fns: CloudpickleWrapper, first_index: int, num_
                 break
             else:
                 raise RuntimeError(f"unknown command {command!r}")
+            message = ForkingPickler.dumps(("ok", answer))  # here: an answer that does not pickle is an error
         except Exception as exc:  # noqa: BLE001 -- sent to the main process, raised there
             _send_error(pipe, exc)
             continue
-        pipe.send(("ok", answer))
+        pipe.send_bytes(message)
     pipe.close()
 
 
 def _send_error(pipe: Connection, exc: Exception) -> None:
+    """Send ``exc`` if it survives a pickle round trip (some exception classes do not unpickle),
+    else a RuntimeError with its type and text."""
     try:
-        pipe.send(("error", exc))
-    except Exception:  # noqa: BLE001 -- an exception that does not pickle: its text
-        pipe.send(("error", RuntimeError(f"{type(exc).__name__}: {exc}")))
+        message = ForkingPickler.dumps(("error", exc))
+        ForkingPickler.loads(message)
+    except Exception:  # noqa: BLE001
+        message = ForkingPickler.dumps(("error", RuntimeError(f"{type(exc).__name__}: {exc}")))
+    pipe.send_bytes(message)

@@ -429,11 +429,13 @@ def make_zpath_ilc_vector(num_envs: int = 1, num_threads: int | None = None, wor
     each (``num_threads`` per worker, default 1), the bookkeeping on every core too
     (``odv_env.envs.sharded.ShardedILCVectorEnv``)."""
     fns = _env_fns("odv_env.envs.zpath_ilc:ZPathILCEnv", num_envs, kwargs)
+    if not (isinstance(workers, (int, np.integer)) and not isinstance(workers, bool) and workers >= 1):
+        raise ValueError(f"workers must be an int >= 1, got {workers!r}")
     if workers == 1:
         return ZPathILCVectorEnv(fns, num_threads)
     from .sharded import ShardedILCVectorEnv  # imports this module
 
-    return ShardedILCVectorEnv(fns, workers=workers, num_threads=num_threads or 1)
+    return ShardedILCVectorEnv(fns, workers=workers, num_threads=1 if num_threads is None else num_threads)
 
 
 def make_zpath_vector(num_envs: int = 1, **kwargs: Any) -> ZPathVectorEnv:

@@ -5,6 +5,7 @@ the autoresets, the reset masks, the errors -- with its sub-environments in W pr
 from __future__ import annotations
 
 import functools
+import threading
 
 import gymnasium as gym
 import numpy as np
@@ -168,3 +169,45 @@ def test_an_interrupted_step_leaves_an_env_that_says_so_and_closes():
     finally:
         sharded.close()
     assert not any(p.is_alive() for p in sharded._processes)
+
+
+def test_shards_with_different_spaces_are_refused_as_sync_vector_env_refuses_them():
+    fns = [functools.partial(ZPathILCEnv, script=ILC_PATH), functools.partial(ZPathILCEnv, script=ILC_PATH,
+                                                                               per_axis=True)]
+    with pytest.raises(RuntimeError, match="sub-environment 1's action space"):
+        ShardedILCVectorEnv(fns, workers=2)
+    for bad in ({"workers": True}, {"workers": 0}, {"workers": 2, "num_threads": 0}):
+        with pytest.raises(ValueError, match="workers must be|num_threads must be"):
+            gym.make_vec(ILC, num_envs=2, vectorization_mode="vector_entry_point", script=ILC_PATH, **bad)
+
+
+def test_what_does_not_pickle_and_a_failed_reset_leave_the_env_usable(pair):
+    sharded, local = pair
+    with pytest.raises(Exception):  # a lambda does not pickle: nothing was sent
+        sharded.set_attr("marker", [1, 2, 3, 4, lambda: 5])
+    sharded.set_attr("marker", [1, 2, 3, 4, 5])
+    sharded.set_attr("make_lock", threading.Lock)  # the class pickles; calling it in a worker gives a lock
+    with pytest.raises(Exception, match="pickle"):  # the answer does not pickle: an error, not a dead worker
+        sharded.call("make_lock")
+    assert sharded.get_attr("marker") == (1, 2, 3, 4, 5)
+    with pytest.raises(Exception):
+        sharded.reset(seed=[0, 1, 2, 3, -1])  # the second shard refuses its seed
+    with pytest.raises(ValueError, match="reset_mask"):
+        sharded.reset(options={"reset_mask": None})
+    assert_same(sharded.reset(seed=3), local.reset(seed=3))
+    actions = np.full((5, 2), -0.5, np.float32)
+    assert_same(sharded.step(actions), local.step(actions))
+
+
+def test_sb3_adapter_reaches_the_workers_sub_envs_all_at_once():
+    venv = GymnasiumVecEnv(ShardedILCVectorEnv(mixed_fns()[:2], workers=2))
+    try:
+        venv.reset()
+        venv.set_attr("marker", 4)
+        assert venv.get_attr("marker") == [4, 4]
+        assert venv.env_method("settings_to_action", 0.5, 0.295)[1].tolist() == [-0.5, pytest.approx(-0.41)]
+        assert venv.env_is_wrapped(gym.Wrapper) == [False, False]
+        with pytest.raises(NotImplementedError, match="all of them at once"):
+            venv.env_method("settings_to_action", 0.5, 0.295, indices=[1])
+    finally:
+        venv.close()
