@@ -6,7 +6,8 @@ Reports (best of several repeats, after a warm-up that compiles the kernel):
   - batched passes per second with simulate_batch on one thread and on all threads, and their ratio;
   - the same for the batch kernel alone (``odv_env.kernel.run_passes`` on arrays packed once, the
     state reset between calls): how the passes themselves scale, without simulate_batch's packing
-    and noise drawing in Python.
+    and noise drawing in Python; and the kernel's old form (each pass on views of the batch arrays)
+    beside it, which shows what copying each pass's rows bought.
 Usage: python benchmarks/bench_simulator.py [--repeats 7] [--batch 32] [--json]
 """
 
@@ -23,6 +24,7 @@ import numba
 import numpy as np
 
 import odv_env
+from odv_env.kernel import run_periods
 
 
 def best_of(fn, repeats: int) -> float:
@@ -45,9 +47,21 @@ def cartpole_3001_steps() -> None:
     env.close()
 
 
-def kernel_only(trajectory, batch: int, threads: int, repeats: int) -> tuple[float, float]:
-    """Best time of ``kernel.run_passes`` on one thread and on ``threads``, measured in turns, on
-    the arrays ``simulate_batch`` packs (captured once; the state arrays fresh for every call)."""
+@numba.njit(parallel=True, nogil=True, error_model="numpy")
+def _run_passes_on_views(n, ref_pose, ref_vel, u_ff, noise, p, wheel_pos, body, wheel, pi_integral,
+                         out_true, out_meas, out_error, out_u_fb, out_command, out_angle, out_speed, out_saturation):
+    """``kernel.run_passes`` as it was before it copied each pass's rows: every pass on views of the
+    batch arrays, which share one reference count (kept here to measure the difference)."""
+    for b in numba.prange(u_ff.shape[0]):
+        m = n[b]
+        run_periods(0, m, ref_pose[b, :m], ref_vel[b, :m], u_ff[b, :m], noise[b, :m], p[b], wheel_pos[b], body[b],
+                    wheel[b], pi_integral[b], out_true[b, :m], out_meas[b, :m], out_error[b, :m], out_u_fb[b, :m],
+                    out_command[b, :m], out_angle[b, :m], out_speed[b, :m], out_saturation[b, :m])
+
+
+def kernel_only(trajectory, batch: int, threads: int, repeats: int, form=None) -> tuple[float, float]:
+    """Best time of ``kernel.run_passes`` (or ``form``) on one thread and on ``threads``, measured in
+    turns, on the arrays ``simulate_batch`` packs (captured once; the state arrays fresh every call)."""
     from odv_env import kernel
 
     captured: list[np.ndarray] = []
@@ -58,11 +72,15 @@ def kernel_only(trajectory, batch: int, threads: int, repeats: int) -> tuple[flo
     finally:
         kernel.run_passes = run_passes
 
+    run = form or run_passes
+
     def once() -> float:
         arrays = [a.copy() for a in captured]
         start = time.perf_counter()
-        run_passes(*arrays)
+        run(*arrays)
         return time.perf_counter() - start
+
+    once()  # compile
 
     times: dict[int, list[float]] = {1: [], threads: []}
     for r in range(repeats):
@@ -93,6 +111,7 @@ def main(argv: list[str] | None = None) -> dict:
     numba.set_num_threads(threads)
     batch_n = best_of(lambda: odv_env.simulate_batch(trajectory, batch_size=args.batch), max(2, args.repeats // 2))
     kernel_1, kernel_n = kernel_only(trajectory, args.batch, threads, max(2, args.repeats // 2))
+    views_1, views_n = kernel_only(trajectory, args.batch, threads, max(2, args.repeats // 2), _run_passes_on_views)
     report = {
         "cpu_count": os.cpu_count(),
         "numba_threads": threads,
@@ -106,6 +125,7 @@ def main(argv: list[str] | None = None) -> dict:
         "kernel_passes_per_s_1_thread": args.batch / kernel_1,
         f"kernel_passes_per_s_{threads}_threads": args.batch / kernel_n,
         "kernel_speedup": kernel_1 / kernel_n,
+        "kernel_on_views_speedup": views_1 / views_n,
     }
     if args.json:
         print(json.dumps(report, indent=2))
@@ -116,6 +136,7 @@ def main(argv: list[str] | None = None) -> dict:
         print(f"batched passes, {threads} threads:      {args.batch / batch_n:8.1f} passes/s = {batch_1 / batch_n:.2f} x (goal >= 1.8)")
         print(f"batch kernel alone, 1 thread:   {args.batch / kernel_1:8.1f} passes/s")
         print(f"batch kernel alone, {threads} threads:  {args.batch / kernel_n:8.1f} passes/s = {kernel_1 / kernel_n:.2f} x")
+        print(f"  the same on views (the old form): {args.batch / views_n:8.1f} passes/s = {views_1 / views_n:.2f} x")
     return report
 
 

@@ -420,10 +420,10 @@ def run_passes(n, ref_pose, ref_vel, u_ff, noise, p, wheel_pos, body, wheel, pi_
     """Whole passes for a batch (leading axis b on every array), in parallel; pass b runs its first
     n[b] periods (paths of different lengths share padded arrays; the padding is never read).
 
-    Each pass runs on copies of its rows, written back at its end: views of the batch arrays all
-    share the batch array's reference count, which every call inside a pass updates atomically, so
-    two threads would fight over that one cache line all pass long (the kernel alone on 2 threads:
-    1.9x one thread with the copies, 1.7x without; the numbers are the same)."""
+    Each pass runs on copies of its rows, written back at its end: neighbouring passes' state rows
+    (body 80 bytes, PI integral 24 bytes) share 64-byte cache lines, which both threads would write
+    every period (false sharing; the batched trial env at N = 2 ran at 1.0x one env on views of the
+    rows and 1.6x on copies, measured in turns; the numbers are the same)."""
     for b in prange(u_ff.shape[0]):
         m = n[b]
         state = (body[b].copy(), wheel[b].copy(), pi_integral[b].copy())
