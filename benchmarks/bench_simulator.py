@@ -51,7 +51,7 @@ def cartpole_3001_steps() -> None:
 def _run_passes_on_views(n, ref_pose, ref_vel, u_ff, noise, p, wheel_pos, body, wheel, pi_integral,
                          out_true, out_meas, out_error, out_u_fb, out_command, out_angle, out_speed, out_saturation):
     """``kernel.run_passes`` as it was before it copied each pass's rows: every pass on views of the
-    batch arrays, which share one reference count (kept here to measure the difference)."""
+    batch arrays, whose neighbouring state rows share cache lines (kept to measure the difference)."""
     for b in numba.prange(u_ff.shape[0]):
         m = n[b]
         run_periods(0, m, ref_pose[b, :m], ref_vel[b, :m], u_ff[b, :m], noise[b, :m], p[b], wheel_pos[b], body[b],

@@ -6,7 +6,9 @@ compare across runs; the script prints the load average too).
           ``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")`` for N = 1, 2, 8, 32
           (the N updates vectorised, the N passes in one batched kernel call on all cores);
           goal N = 8 >= 1.8x on 2 cores; and the same with ``workers=2`` for N = 2, 8, 32 (two
-          worker processes of N/2 sub-envs, one thread each: the bookkeeping on both cores too).
+          worker processes of N/2 sub-envs, one thread each: the bookkeeping on both cores too); and
+          N = 2 with the batch kernel's old form (each pass on views of the batch arrays, whose
+          state rows share cache lines: false sharing), to show what its per-pass copies buy.
   ZPATH   ``ODV-ZPath-v0``: one single env against the batched env with N = 64 (every period of
           the 64 in one jitted call); goal >= 3x.
   TRAIN   SB3 SAC and PPO training steps/s on ``ODV-ZPathILC-v0`` with the shipped hyperparameters
@@ -84,6 +86,23 @@ class Meter:
         return steps * (self.n or 1) / (time.perf_counter() - start)
 
 
+class OldKernelMeter(Meter):
+    """A batched env's steps/s with the batch kernel's old form swapped in for its windows (every
+    pass on views of the batch arrays, ``bench_simulator._run_passes_on_views``): what the kernel's
+    per-pass copies buy, measured in the same rounds."""
+
+    def window(self, seconds: float) -> float:
+        from bench_simulator import _run_passes_on_views
+
+        from odv_env import kernel
+
+        current, kernel.run_passes = kernel.run_passes, _run_passes_on_views
+        try:
+            return super().window(seconds)
+        finally:
+            kernel.run_passes = current
+
+
 class KernelMeter:
     """Passes/s of ``odv_env.simulate_batch`` (8 Z-path passes a call) on ``threads`` numba threads:
     the batched passes' scaling from one core to two on this machine, measured in the same run."""
@@ -155,7 +174,8 @@ def main(argv: list[str] | None = None) -> int:
     say(f"simulate_batch, 8 passes a call: 1 thread {kernel['single']['steps_per_s']:.0f} passes/s, 2 threads "
         f"{kernel['threads_2']['steps_per_s']:.0f} passes/s = {kernel['threads_2']['x_single']:.2f} x")
     meters = {"single": Meter(ILC, None, 1.0), **{f"batched_{n}": Meter(ILC, n, 1.0) for n in (1, 2, 8, 32)},
-              **{f"workers2_{n}": Meter(ILC, n, 1.0, workers=2) for n in (2, 8, 32)}}
+              **{f"workers2_{n}": Meter(ILC, n, 1.0, workers=2) for n in (2, 8, 32)},
+              "oldkernel_2": OldKernelMeter(ILC, 2, 1.0)}
     ilc = interleaved(meters, args.seconds / 3, rounds)
     for meter in meters.values():
         meter.env.close()  # the workers' processes
@@ -164,7 +184,8 @@ def main(argv: list[str] | None = None) -> int:
     for name, row in ilc.items():
         if name != "single":
             kind, n = name.split("_")
-            label = "batched" if kind == "batched" else "batched on 2 workers"
+            label = {"batched": "batched", "workers2": "batched on 2 workers",
+                     "oldkernel": "batched, the kernel's old form (views)"}[kind]
             say(f"ODV-ZPathILC-v0 {label} N={n}: {row['steps_per_s']:.1f} steps/s = {row['x_single']:.2f} x single")
     zpath = interleaved({"single": Meter(ZPATH, None, 0.2), "batched_64": Meter(ZPATH, 64, 0.2)}, args.seconds / 3,
                         rounds)
