@@ -59,9 +59,10 @@ def _run_passes_on_views(n, ref_pose, ref_vel, u_ff, noise, p, wheel_pos, body, 
                     out_command[b, :m], out_angle[b, :m], out_speed[b, :m], out_saturation[b, :m])
 
 
-def kernel_only(trajectory, batch: int, threads: int, repeats: int, form=None) -> tuple[float, float]:
-    """Best time of ``kernel.run_passes`` (or ``form``) on one thread and on ``threads``, measured in
-    turns, on the arrays ``simulate_batch`` packs (captured once; the state arrays fresh every call)."""
+def kernel_only(trajectory, batch: int, threads: int, repeats: int, forms: dict) -> dict[str, tuple[float, float]]:
+    """Best time of each of ``forms`` (name -> a ``kernel.run_passes`` form) on one thread and on
+    ``threads``, all measured in turns on the arrays ``simulate_batch`` packs (captured once; the
+    state arrays fresh for every call)."""
     from odv_env import kernel
 
     captured: list[np.ndarray] = []
@@ -72,23 +73,23 @@ def kernel_only(trajectory, batch: int, threads: int, repeats: int, form=None) -
     finally:
         kernel.run_passes = run_passes
 
-    run = form or run_passes
-
-    def once() -> float:
+    def once(run) -> float:
         arrays = [a.copy() for a in captured]
         start = time.perf_counter()
         run(*arrays)
         return time.perf_counter() - start
 
-    once()  # compile
-
-    times: dict[int, list[float]] = {1: [], threads: []}
+    for run in forms.values():
+        once(run)  # compile
+    times: dict[tuple[str, int], list[float]] = {(name, t): [] for name in forms for t in (1, threads)}
+    names = list(forms)
     for r in range(repeats):
-        for t in (1, threads) if r % 2 else (threads, 1):
-            numba.set_num_threads(t)
-            times[t].append(once())
+        for name in names if r % 2 else names[::-1]:
+            for t in (1, threads) if r % 2 else (threads, 1):
+                numba.set_num_threads(t)
+                times[name, t].append(once(forms[name]))
     numba.set_num_threads(threads)
-    return min(times[1]), min(times[threads])
+    return {name: (min(times[name, 1]), min(times[name, threads])) for name in forms}
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -110,8 +111,11 @@ def main(argv: list[str] | None = None) -> dict:
     batch_1 = best_of(lambda: odv_env.simulate_batch(trajectory, batch_size=args.batch), max(2, args.repeats // 2))
     numba.set_num_threads(threads)
     batch_n = best_of(lambda: odv_env.simulate_batch(trajectory, batch_size=args.batch), max(2, args.repeats // 2))
-    kernel_1, kernel_n = kernel_only(trajectory, args.batch, threads, max(2, args.repeats // 2))
-    views_1, views_n = kernel_only(trajectory, args.batch, threads, max(2, args.repeats // 2), _run_passes_on_views)
+    from odv_env import kernel
+
+    forms = kernel_only(trajectory, args.batch, threads, max(2, args.repeats // 2),
+                        {"copies": kernel.run_passes, "views": _run_passes_on_views})
+    (kernel_1, kernel_n), (views_1, views_n) = forms["copies"], forms["views"]
     report = {
         "cpu_count": os.cpu_count(),
         "numba_threads": threads,

@@ -36,9 +36,10 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
-from gymnasium.vector.utils import CloudpickleWrapper, batch_space, iterate
+from gymnasium.vector.utils import CloudpickleWrapper, batch_space
 
-from .vector import ZPathILCVectorEnv, _seeds
+from .vector import ZPathILCVectorEnv
+from .vector_args import _action_rows, _reset_mask, _seeds
 
 __all__ = ["ShardedILCVectorEnv"]
 
@@ -156,14 +157,7 @@ class ShardedILCVectorEnv(VectorEnv):
     def reset(self, *, seed: int | Sequence[int | None] | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         seeds = _seeds(seed, self.num_envs)
-        options = dict(options) if options is not None else None
-        mask = None
-        if options is not None and "reset_mask" in options:
-            mask = options.pop("reset_mask")
-            if not (isinstance(mask, np.ndarray) and mask.shape == (self.num_envs,) and mask.dtype == np.bool_
-                    and mask.any()):
-                raise ValueError(f"options['reset_mask'] must be a bool array of shape ({self.num_envs},) with a "
-                                 f"True entry, got {mask!r}")
+        options, mask = _reset_mask(options, self.num_envs)
         payloads = []
         for start, stop in self._shards:
             part = dict(options) if options is not None else None
@@ -203,9 +197,7 @@ class ShardedILCVectorEnv(VectorEnv):
         """The actions' rows, each checked as ``ZPathILCVectorEnv._check`` checks it in a shard (in
         the same order, by the sub-environment's own action check), so that no shard runs unless
         every shard would: one round trip a step."""
-        rows = list(iterate(self.action_space, actions))
-        if len(rows) != self.num_envs:
-            raise ValueError(f"actions must have one row per sub-environment ({self.num_envs}), got {len(rows)}")
+        rows = _action_rows(self.action_space, actions, self.num_envs)
         for i, row in enumerate(rows):
             if self._autoreset[i]:
                 continue

@@ -43,7 +43,7 @@ from typing import Any, Callable, Sequence
 import numba
 import numpy as np
 from gymnasium.vector import AutoresetMode, SyncVectorEnv, VectorEnv
-from gymnasium.vector.utils import concatenate, iterate
+from gymnasium.vector.utils import concatenate
 from numba import prange
 
 import ilc
@@ -53,27 +53,10 @@ from ..parallel import FasterOf, jit_variant
 from ..simulator import KernelArrays
 from ..trial import run_trials
 from .trial_to_trial import spectral_features
+from .vector_args import _action_rows, _check_num_envs, _reset_mask, _seeds
 from .zpath import _period
 
 __all__ = ["ZPathILCVectorEnv", "ZPathVectorEnv", "make_zpath_ilc_vector", "make_zpath_vector"]
-
-
-def _check_num_envs(num_envs: Any) -> int:
-    if not (isinstance(num_envs, (int, np.integer)) and not isinstance(num_envs, bool) and num_envs >= 1):
-        raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
-    return int(num_envs)
-
-
-def _seeds(seed: int | Sequence[int | None] | None, n: int) -> list[int | None]:
-    """SyncVectorEnv's rule: None for all, seed + i for an int, or one per sub-environment."""
-    if seed is None:
-        return [None] * n
-    if isinstance(seed, (int, np.integer)):
-        return [int(seed) + i for i in range(n)]
-    seeds = list(seed)
-    if len(seeds) != n:
-        raise ValueError(f"If seeds are passed as a list the length must match num_envs={n} but got length={len(seeds)}.")
-    return seeds
 
 
 class ZPathILCVectorEnv(SyncVectorEnv):
@@ -125,14 +108,9 @@ class ZPathILCVectorEnv(SyncVectorEnv):
                     options: dict[str, Any] | None) -> list[tuple[int, dict[str, Any]]]:
         """Reset the sub-environments of ``options["reset_mask"]`` (default all) with ``seeds``;
         their (index, info) pairs."""
-        options = dict(options) if options is not None else None
-        mask = np.ones(self.num_envs, dtype=bool)
-        if options is not None and "reset_mask" in options:
-            mask = options.pop("reset_mask")
-            if not (isinstance(mask, np.ndarray) and mask.shape == (self.num_envs,) and mask.dtype == np.bool_
-                    and mask.any()):
-                raise ValueError(f"options['reset_mask'] must be a bool array of shape ({self.num_envs},) with a "
-                                 f"True entry, got {mask!r}")
+        options, mask = _reset_mask(options, self.num_envs)
+        if mask is None:
+            mask = np.ones(self.num_envs, dtype=bool)
         self._terminations[mask] = False
         self._truncations[mask] = False
         self._autoreset_envs[mask] = False
@@ -148,9 +126,7 @@ class ZPathILCVectorEnv(SyncVectorEnv):
 
     def _check(self, actions: Any) -> dict[int, ilc.Settings]:
         """Every stepping sub-environment's settings from its action, all checked before anything runs."""
-        actions = list(iterate(self.action_space, actions))
-        if len(actions) != self.num_envs:
-            raise ValueError(f"actions must have one row per sub-environment ({self.num_envs}), got {len(actions)}")
+        actions = _action_rows(self.action_space, actions, self.num_envs)
         settings = {}
         for i in range(self.num_envs):
             if not self._autoreset_envs[i]:

@@ -1,0 +1,49 @@
+"""The arguments of the native vector environments' ``reset`` and ``step``, checked as
+``gymnasium.vector.SyncVectorEnv`` checks them: one home for the in-process envs
+(``odv_env.envs.vector``) and the one over worker processes (``odv_env.envs.sharded``)."""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import numpy as np
+from gymnasium.vector.utils import iterate
+
+__all__: list[str] = []  # private to odv_env.envs
+
+
+def _check_num_envs(num_envs: Any) -> int:
+    if not (isinstance(num_envs, (int, np.integer)) and not isinstance(num_envs, bool) and num_envs >= 1):
+        raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
+    return int(num_envs)
+
+
+def _seeds(seed: int | Sequence[int | None] | None, n: int) -> list[int | None]:
+    """SyncVectorEnv's rule: None for all, seed + i for an int, or one per sub-environment."""
+    if seed is None:
+        return [None] * n
+    if isinstance(seed, (int, np.integer)):
+        return [int(seed) + i for i in range(n)]
+    seeds = list(seed)
+    if len(seeds) != n:
+        raise ValueError(f"If seeds are passed as a list the length must match num_envs={n} but got length={len(seeds)}.")
+    return seeds
+
+
+def _reset_mask(options: dict[str, Any] | None, n: int) -> tuple[dict[str, Any] | None, np.ndarray | None]:
+    """The reset options without ``"reset_mask"`` (a copy) and that mask, checked (None: reset all)."""
+    options = dict(options) if options is not None else None
+    if options is None or "reset_mask" not in options:
+        return options, None
+    mask = options.pop("reset_mask")
+    if not (isinstance(mask, np.ndarray) and mask.shape == (n,) and mask.dtype == np.bool_ and mask.any()):
+        raise ValueError(f"options['reset_mask'] must be a bool array of shape ({n},) with a True entry, got {mask!r}")
+    return options, mask
+
+
+def _action_rows(space: Any, actions: Any, n: int) -> list[Any]:
+    """One action per sub-environment from a batch of them (the batched ``space``)."""
+    rows = list(iterate(space, actions))
+    if len(rows) != n:
+        raise ValueError(f"actions must have one row per sub-environment ({n}), got {len(rows)}")
+    return rows
