@@ -129,11 +129,13 @@ def dominant_frequency(
     pad_factor: int = 8,
     refine: bool = False,
     single: bool = False,
+    axis: int = 0,
 ) -> np.ndarray:
     """Frequency (rad/s) of the DFT magnitude peak of ``u_fb`` per axis, DC excluded.
 
     ``u_fb`` is ``(n,)`` or ``(n, n_axes)``; returns shape ``()`` or ``(n_axes,)``; NaN for an axis
-    with no variation (no peak to find).
+    with no variation (no peak to find). ``axis=1`` takes a 2-D ``u_fb`` as ``(n_axes, n)``, time
+    along the rows (the same numbers, without a transposing copy when it is C-contiguous).
 
     * DC: the mean is removed before the DFT. On the DFT grid this only zeroes bin 0, so it is the
       same as excluding DC; it matters because the DFT is zero-padded (below) and a mean would
@@ -155,6 +157,12 @@ def dominant_frequency(
     check_choice(detrend, "detrend", ("constant", "linear"))
     pad_factor = check_int(pad_factor, "pad_factor", low=1)
     refine = bool(refine)
+    if axis not in (0, 1):
+        raise ValueError(f"axis must be 0 (time along the columns) or 1 (along the rows), got {axis!r}")
+    if axis == 1:
+        if np.ndim(u_fb) != 2:
+            raise ValueError(f"u_fb must have shape (n_axes, n) with axis=1, got {np.shape(u_fb)}")
+        u_fb = np.asarray(u_fb).T
     x, shape = as_columns(u_fb, "u_fb")
     n = x.shape[0]
     if n < 3:

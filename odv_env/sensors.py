@@ -58,16 +58,37 @@ def gauss_markov(standard_normals: np.ndarray, dt: float, time_constant_s: float
     return w
 
 
+@njit(cache=True, nogil=True)
+def _draw_inplace(rng: np.random.Generator, out: np.ndarray, scale: np.ndarray, markov: bool, phi: float,
+                  sigma: np.ndarray) -> None:
+    """``draw_noise``'s numbers into ``out`` (n, 3): numba's Generator draws NumPy's stream, number
+    for number, at half the cost of ``standard_normal(out=...)`` and the products after it."""
+    n = out.shape[0]
+    for k in range(n):
+        for j in range(3):
+            out[k, j] = rng.standard_normal() * scale[j]
+    if markov:
+        correlated = np.empty((n, 3))
+        for k in range(n):
+            for j in range(3):
+                correlated[k, j] = rng.standard_normal()
+        _gauss_markov_inplace(correlated, phi, sigma)
+        for k in range(n):
+            for j in range(3):
+                out[k, j] += correlated[k, j]
+
+
 def draw_noise(sensor: SensorParams, n: int, dt: float, seed: int | Sequence[int] | None,
                out: np.ndarray | None = None) -> np.ndarray:
-    """The pass's measurement noise (n, 3) in m, m, rad, drawn from ``default_rng(seed)``."""
+    """The pass's measurement noise (n, 3) in m, m, rad, drawn from ``default_rng(seed)``: the white
+    block ``standard_normal((n, 3)) * (σ_x, σ_y, σ_θ)``, then, for the Gauss-Markov model, a second
+    block turned into the correlated part (``gauss_markov``) and added."""
     out = np.empty((n, 3)) if out is None else out
-    rng = np.random.default_rng(seed)
-    rng.standard_normal(out=out)
-    out *= np.array([sensor.position_noise_m, sensor.position_noise_m, sensor.orientation_noise_rad])
-    if sensor.model == "gauss-markov":
-        correlated = rng.standard_normal((n, 3))
-        sigma = np.array([sensor.markov_position_m, sensor.markov_position_m, sensor.markov_orientation_rad])
-        _gauss_markov_inplace(correlated, math.exp(-dt / sensor.markov_time_constant_s), sigma)
-        out += correlated
+    if out.shape != (n, 3) or out.dtype != np.float64:
+        raise ValueError(f"out must be a float64 array of shape {(n, 3)}, got {out.dtype} {out.shape}")
+    markov = sensor.model == "gauss-markov"
+    phi = math.exp(-dt / sensor.markov_time_constant_s) if markov else 0.0
+    _draw_inplace(np.random.default_rng(seed), out,
+                  np.array([sensor.position_noise_m, sensor.position_noise_m, sensor.orientation_noise_rad]), markov,
+                  phi, np.array([sensor.markov_position_m, sensor.markov_position_m, sensor.markov_orientation_rad]))
     return out

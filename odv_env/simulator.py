@@ -328,8 +328,9 @@ def run_batch(inputs: Sequence[PassInputs], u_ffs: Sequence[np.ndarray | None],
     periods = int(lengths.max()) if b else 0
     if len({inp.wheel_pos.shape for inp in inputs}) > 1:
         raise ValueError("all configs in a batch must have the same number of wheels")
-    u = np.zeros((b, periods, 3))
-    reference, reference_velocity, noise = np.zeros((b, periods, 3)), np.zeros((b, periods, 3)), np.zeros((b, periods, 3))
+    # the kernel reads and writes each pass's rows only up to its length (the padding of shorter paths
+    # is never read), so none of the arrays is zeroed: at N = 8 that was ~2 MB of page faults a call
+    u, reference, reference_velocity, noise = (np.empty((b, periods, 3)) for _ in range(4))
     for i, inp in enumerate(inputs):
         m = lengths[i]
         u[i, :m] = _check_inputs(inp.trajectory, u_ffs[i])
@@ -342,7 +343,6 @@ def run_batch(inputs: Sequence[PassInputs], u_ffs: Sequence[np.ndarray | None],
     wheel_pos = np.stack([inp.wheel_pos for inp in inputs])
     starts = [_initial_state(reference[i, 0], wheel_pos.shape[1]) for i in range(b)]
     body, wheel, pi_integral = (np.ascontiguousarray(np.stack([s[j] for s in starts])) for j in range(3))
-    # every row the kernel runs is written before it is read; the padding of shorter paths is never read
     outs = {name: np.empty((b, periods, 3)) for name in ("true_pose", "pose", "error", "u_fb", "command")}
     outs.update({name: np.empty((b, periods, wheel_pos.shape[1])) for name in ("wheel_angle", "wheel_speed")})
     outs["saturation"] = np.empty((b, periods), dtype=np.uint8)

@@ -341,26 +341,31 @@ class TrialToTrialCore:
                 "diverged": diverged, "reason": reason, **self._episode_info}
 
 
-def spectral_features(u_fb: np.ndarray, u_ff: np.ndarray, dt: float,
-                      high_frequency_hz: float) -> tuple[np.ndarray, np.ndarray]:
+def spectral_features(u_fb: np.ndarray, u_ff: np.ndarray, dt: float, high_frequency_hz: float,
+                      time_axis: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """The observation's spectral entries of any number of signals at once: for (n, m) columns of
     u_fb and of u_ff (a pass's axes, or several passes' side by side), the dominant frequency of
     each u_fb column [rad/s] and the high-frequency share of each u_ff column, both (m,).
+    ``time_axis=1``: u_fb and u_ff are (m, n), one signal per row (what a batch builds without
+    transposing copies; the same numbers).
 
     The dominant frequency is ``ilc.dominant_frequency`` (DC excluded; 0 for a flat signal, and for
     a pass shorter than 3 samples); the share is u_ff's energy above ``high_frequency_hz`` over all
     (0 when u_ff = 0). Every column is computed on its own (a non-finite one spoils only itself), so
     a batch gives each pass what it gives alone.
     """
-    n, m = u_fb.shape
+    if time_axis not in (0, 1):
+        raise ValueError(f"time_axis must be 0 or 1, got {time_axis!r}")
+    n, m = u_fb.shape[time_axis], u_fb.shape[1 - time_axis]
     omega = np.zeros(m)
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # huge but finite: clipped later
         if n >= 3:
-            peak = ilc.dominant_frequency(u_fb, dt, pad_factor=_DFT_PAD, refine=True, single=True)
+            peak = ilc.dominant_frequency(u_fb, dt, pad_factor=_DFT_PAD, refine=True, single=True, axis=time_axis)
             omega = np.where(np.isfinite(peak), peak, 0.0)
         nfft = scipy.fft.next_fast_len(n, real=True)  # zero-padding: the share barely moves, the FFT is 10x faster
         # rows (cheap sums), in single precision: half the cost, and the share is an observation (float32)
-        spectrum = scipy.fft.rfft(np.array(u_ff.T, order="C", dtype=np.float32), n=nfft, axis=1)
+        rows = np.asarray(u_ff.T if time_axis == 0 else u_ff, order="C", dtype=np.float32)
+        spectrum = scipy.fft.rfft(rows, n=nfft, axis=1)
         power = spectrum.real**2 + spectrum.imag**2
         total = power.sum(axis=1)
         share = np.where(total > 0, power[:, _above(nfft, dt, high_frequency_hz)].sum(axis=1) / total, 0.0)

@@ -15,7 +15,7 @@ seeding, ``render``, ``call``/``get_attr``/``set_attr`` and the vector info conv
     (``odv_env.run_trials``, a prange over the passes), and the N observations' spectral features
     as one FFT call; each sub-environment then books its pass. The same functions as the single
     environment on the same numbers, so sub-environment i gives exactly what it gives alone.
-    ``make_vec(..., workers=W)`` spreads W such envs over worker processes
+    ``make_vec(..., workers=W)`` splits them into W such envs, W - 1 of them in worker processes
     (``odv_env.envs.sharded``), so that the bookkeeping runs on every core too.
 
 ``ZPathVectorEnv`` (``ODV-ZPath-v0``)
@@ -171,15 +171,21 @@ class ZPathILCVectorEnv(SyncVectorEnv):
 def _features(u_ffs: list[np.ndarray], u_fbs: list[np.ndarray], dt: float,
               high_frequency_hz: float) -> list[np.ndarray]:
     """``spectral_features`` of many passes (n_i, a), one call per pass length: each pass's
-    [dominant frequency (a), share (a)], as it gives alone (a non-finite pass's are ignored later)."""
+    [dominant frequency (a), share (a)], as it gives alone (a non-finite pass's are ignored later).
+    The passes' signals go in as rows, each written once (concatenating the (n, a) columns side by
+    side and transposing them cost as much as the transforms)."""
     out: list[np.ndarray] = [np.empty(0)] * len(u_ffs)
     groups: dict[int, list[int]] = {}
     for j, u_fb in enumerate(u_fbs):
         groups.setdefault(u_fb.shape[0], []).append(j)
-    for members in groups.values():
-        omega, share = spectral_features(np.concatenate([u_fbs[j] for j in members], axis=1),
-                                         np.concatenate([u_ffs[j] for j in members], axis=1), dt, high_frequency_hz)
+    for n, members in groups.items():
         a = u_fbs[members[0]].shape[1]
+        fb_rows, ff_rows = np.empty((a * len(members), n)), np.empty((a * len(members), n), dtype=np.float32)
+        with np.errstate(over="ignore"):  # huge but finite u_ff: inf in float32, as spectral_features casts it
+            for k, j in enumerate(members):
+                fb_rows[k * a:(k + 1) * a] = u_fbs[j].T
+                ff_rows[k * a:(k + 1) * a] = u_ffs[j].T
+        omega, share = spectral_features(fb_rows, ff_rows, dt, high_frequency_hz, time_axis=1)
         for k, j in enumerate(members):
             out[j] = np.concatenate([omega[k * a:(k + 1) * a], share[k * a:(k + 1) * a]])
     return out
@@ -401,8 +407,9 @@ def make_zpath_ilc_vector(num_envs: int = 1, num_threads: int | None = None, wor
     """The ``vector_entry_point`` of ``ODV-ZPathILC-v0``: kwargs as ``gymnasium.make`` takes them.
 
     ``workers=1`` (default): one process, the passes in one kernel call on ``num_threads`` of
-    numba's threads (``ZPathILCVectorEnv``); ``workers=W > 1``: W worker processes of one thread
-    each (``num_threads`` per worker, default 1), the bookkeeping on every core too
+    numba's threads (``ZPathILCVectorEnv``); ``workers=W > 1``: W shards of one thread each
+    (``num_threads`` per shard, default 1), the first in this process and the others in W - 1
+    worker processes, so the bookkeeping runs on every core too
     (``odv_env.envs.sharded.ShardedILCVectorEnv``)."""
     fns = _env_fns("odv_env.envs.zpath_ilc:ZPathILCEnv", num_envs, kwargs)
     if not (isinstance(workers, (int, np.integer)) and not isinstance(workers, bool) and workers >= 1):

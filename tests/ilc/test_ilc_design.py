@@ -92,6 +92,13 @@ def test_dominant_frequency_ignores_dc_and_finds_the_peak() -> None:
     assert w[1] == pytest.approx(6.0, rel=0.01)
     assert np.isnan(w[2])  # no variation, no peak
     assert dominant_frequency(u[:, 0], DT).shape == ()
+    for single in (False, True):  # time along the rows: the same numbers
+        np.testing.assert_array_equal(dominant_frequency(u.T.copy(), DT, axis=1, single=single),
+                                      dominant_frequency(u, DT, single=single))
+    with pytest.raises(ValueError, match=r"axis must be 0 \(time along the columns\) or 1"):
+        dominant_frequency(u, DT, axis=2)
+    with pytest.raises(ValueError, match=r"shape \(n_axes, n\) with axis=1"):
+        dominant_frequency(u[:, 0], DT, axis=1)
     np.testing.assert_allclose(omega_c_from_feedback(u[:, :2], DT), DEFAULT_MARGIN * w[:2])
     np.testing.assert_allclose(omega_c_from_feedback(u[:, :2], DT, margin=1.2), 1.2 * w[:2])
     with pytest.raises(ValueError, match=r"margin must be in \[1, inf\)"):

@@ -21,6 +21,11 @@ def test_white_noise_is_the_seeded_standard_normals_scaled():
     expected = np.random.default_rng([3, 1]).standard_normal((500, 3)) * [s.position_noise_m, s.position_noise_m,
                                                                           s.orientation_noise_rad]
     np.testing.assert_array_equal(noise, expected)
+    out = np.empty((500, 3))
+    assert draw_noise(s, 500, 0.01, [3, 1], out=out) is out
+    np.testing.assert_array_equal(out, expected)
+    with pytest.raises(ValueError, match=r"out must be a float64 array of shape \(500, 3\)"):
+        draw_noise(s, 500, 0.01, [3, 1], out=np.empty((500, 3), dtype=np.float32))
 
 
 def test_gauss_markov_noise_adds_a_stationary_exponentially_correlated_error():

@@ -232,3 +232,23 @@ def test_a_trials_packed_inputs_are_reused_refreshed_when_replaced_and_not_pickl
     (got,) = odv_env.run_trials([trial], [u])
     for a, b in zip(got, other(u)):
         np.testing.assert_array_equal(a, b)
+
+
+def test_batched_spectral_features_are_each_pass_alone_through_lengths_nan_and_overflow():
+    from odv_env.envs.trial_to_trial import spectral_features
+    from odv_env.envs.vector import _features
+
+    rng = np.random.default_rng(1)
+    lengths = [3001, 2, 3001, 5, 1500, 3001]
+    u_fbs = [rng.standard_normal((m, 3)) * 10.0 ** rng.integers(-8, 3) for m in lengths]
+    u_ffs = [rng.standard_normal((m, 3)) * 10.0 ** rng.integers(-8, 3) for m in lengths]
+    u_fbs[0][1, 1], u_ffs[2][0, 0], u_ffs[3][:] = np.nan, 1e300, 0.0  # a NaN, a float32 overflow, u_ff = 0
+    with np.errstate(over="raise"):  # the overflow to float32 is expected, and silenced where it happens
+        batch = _features(u_ffs, u_fbs, 0.01, 2.0)
+    for got, u_fb, u_ff in zip(batch, u_fbs, u_ffs):
+        np.testing.assert_array_equal(got, np.concatenate(spectral_features(u_fb, u_ff, 0.01, 2.0)))
+    rows = spectral_features(u_fbs[0].T.copy(), u_ffs[0].T.copy(), 0.01, 2.0, time_axis=1)
+    for a, b in zip(rows, spectral_features(u_fbs[0], u_ffs[0], 0.01, 2.0)):
+        np.testing.assert_array_equal(a, b)
+    with pytest.raises(ValueError, match="time_axis must be 0 or 1"):
+        spectral_features(u_fbs[0], u_ffs[0], 0.01, 2.0, time_axis=2)
