@@ -116,7 +116,7 @@ class GymnasiumVecEnv(VecEnv):
 
     def _sub_envs(self) -> list[Any] | None:
         """The sub-env objects (a SyncVectorEnv's ``envs``, as the in-process vector envs have), or
-        None for a vector env whose sub-envs live elsewhere (``workers=W``: in worker processes)."""
+        None for a vector env whose sub-envs live elsewhere (``workers=W``: in shards, most of them in worker processes)."""
         return getattr(self.venv.unwrapped, "envs", None)
 
     def _all(self, indices: VecEnvIndices, what: str) -> None:

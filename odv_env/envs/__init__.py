@@ -10,8 +10,8 @@
 what subprocess vector environments need. ``gymnasium.make_vec(ID, num_envs=N)`` (mode
 ``"vector_entry_point"``, the default for both ids) gives the native vector environments of
 :mod:`odv_env.envs.vector`: all cores, the same numbers as N single ones (``ODV-ZPathILC-v0`` with
-``workers=W``: over W processes, :mod:`odv_env.envs.sharded`). Neither id has a TimeLimit: both end
-their episodes themselves (see each module's docstring).
+``workers=W``: in W shards, W - 1 of them in worker processes, :mod:`odv_env.envs.sharded`).
+Neither id has a TimeLimit: both end their episodes themselves (see each module's docstring).
 """
 
 from __future__ import annotations

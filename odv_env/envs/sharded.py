@@ -3,22 +3,24 @@
 ``ZPathILCVectorEnv`` runs its N passes in one kernel call on numba's threads, but the bookkeeping
 around them (the settings, the records, the observations) on the calling thread alone: with 2 cores
 the second idles through it, about 40 % of a step at N = 8. ``ShardedILCVectorEnv`` splits the N
-sub-environments into W shards of consecutive indices, each a ``ZPathILCVectorEnv`` in a worker
-process of its own that runs its passes on one thread (one kernel call per shard), so the
-bookkeeping runs on every core too; docs/speed.md says where that pays (large shards) and where
-it does not.
+sub-environments into W shards of consecutive indices, each a ``ZPathILCVectorEnv`` that runs its
+passes on one thread (one kernel call per shard): shard 0 in the calling process, which would
+otherwise only wait, the others in a worker process each (W - 1 processes). So the bookkeeping
+runs on every core too; docs/speed.md says where that pays.
 
 It is the same vector environment from outside: sub-environment i gives what it gives in the
 in-process one (the same sub-environment code, the seeds and reset options passed through), the infos
 are gathered with Gymnasium's ``_add_info`` over the global indices exactly as ``SyncVectorEnv`` does,
 next-step autoreset happens in the shards, and ``render``, ``call``, ``get_attr`` and ``set_attr``
 reach every sub-environment. A step is one round trip: the main process first checks every
-action as the sub-environment does (its own ``_check_action``, on a copy of sub-environment 0 made
-here, in ``ZPathILCVectorEnv._check``'s order), and only when all of them are valid do the shards
-run, so a bad action -- named by its global sub-environment index -- leaves every shard as it was,
-as in the in-process env. What it cannot give is the sub-environment objects themselves (``envs``): they
-live in the workers, so ``get_attr`` returns copies of their values, ``set_attr`` sets copies (one
-per worker), and a warning a sub-environment gives is printed by its worker.
+action as the sub-environment does (sub-environment 0's own ``_check_action``, in
+``ZPathILCVectorEnv._check``'s order), and only when all of them are valid do the shards run (the
+workers' first, then shard 0 here while they work), so a bad action -- named by its global
+sub-environment index -- leaves every shard as it was, as in the in-process env. What it cannot
+give is the sub-environment objects themselves (``envs``): most live in the workers, so, for every
+shard alike, ``get_attr`` and ``call`` return copies of their values (a pickle round trip),
+``set_attr`` sets copies (one per shard), and a warning a sub-environment gives is printed by the
+process it lives in.
 
 Workers start with the ``forkserver`` method where there is one (``spawn`` elsewhere): forking a
 process whose numba threads are running is unsafe. So, as with any such vector env, a script that
@@ -53,11 +55,12 @@ class ShardedILCVectorEnv(VectorEnv):
 
     def __init__(self, env_fns: Sequence[Callable[[], Any]], workers: int = 2, num_threads: int = 1,
                  context: str | None = None) -> None:
-        """``num_threads``: numba threads per worker (1: the workers are the parallelism);
-        ``context``: a ``multiprocessing`` start method (default forkserver, else spawn)."""
-        self._pipes: list[Connection] = []
+        """``workers``: shards, the first in this process (so ``workers - 1`` worker processes);
+        ``num_threads``: numba threads per shard (1: the shards are the parallelism); ``context``: a
+        ``multiprocessing`` start method (default forkserver, else spawn)."""
+        self._pipes: list[Connection] = []  # shard s > 0 is served through pipe s - 1
         self._processes: list[Any] = []
-        self._probe: Any = None
+        self._local: ZPathILCVectorEnv | None = None
         self.closed, self._broken = False, ""
         env_fns = list(env_fns)
         n = len(env_fns)
@@ -72,7 +75,7 @@ class ShardedILCVectorEnv(VectorEnv):
         bounds = np.linspace(0, n, self.workers + 1).round().astype(int)
         self._shards = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:])]
         try:
-            for start, stop in self._shards:
+            for start, stop in self._shards[1:]:
                 parent, child = ctx.Pipe()
                 process = ctx.Process(target=_serve, name=f"ShardedILCVectorEnv-{start}-{stop}", daemon=True,
                                       args=(child, CloudpickleWrapper(env_fns[start:stop]), start, self.num_threads))
@@ -80,13 +83,14 @@ class ShardedILCVectorEnv(VectorEnv):
                 child.close()
                 self._pipes.append(parent)
                 self._processes.append(process)
+            start, stop = self._shards[0]  # made while the workers build theirs
+            self._local = ZPathILCVectorEnv(env_fns[start:stop], num_threads=self.num_threads, first_index=start)
             shapes = self._gather("describe")
             for (start, _), shape in zip(self._shards[1:], shapes[1:]):  # SyncVectorEnv's check, across shards
                 for name, mine, first in zip(("observation", "action"), shape["spaces"], shapes[0]["spaces"]):
                     if mine != first:
                         raise RuntimeError(f"ShardedILCVectorEnv: sub-environment {start}'s {name} space {mine} "
                                            f"differs from sub-environment 0's {first}")
-            self._probe = env_fns[0]()  # its action check, so that a step needs one round trip
         except BaseException:
             self.close_extras()
             raise
@@ -102,9 +106,9 @@ class ShardedILCVectorEnv(VectorEnv):
 
     def _dead(self, shard: int) -> RuntimeError:
         start, stop = self._shards[shard]
-        self._processes[shard].join(timeout=1)
-        return RuntimeError(f"the worker of sub-environments {start}..{stop - 1} died "
-                            f"(exit code {self._processes[shard].exitcode})")
+        process = self._processes[shard - 1]
+        process.join(timeout=1)
+        return RuntimeError(f"the worker of sub-environments {start}..{stop - 1} died (exit code {process.exitcode})")
 
     def _gather(self, command: str, payloads: Sequence[Any] | None = None) -> list[Any]:
         """Send ``command`` to every shard and collect their answers; the first shard's error is
@@ -115,42 +119,54 @@ class ShardedILCVectorEnv(VectorEnv):
         return answers
 
     def _exchange(self, command: str, payloads: Sequence[Any] | None) -> tuple[list[Any], BaseException | None]:
-        """Every shard's answer to ``command`` (None where it failed) and the first error. The
-        messages are pickled before any is sent, so a payload that does not pickle leaves every
-        pipe as it was; whatever else goes wrong between the first send and the last answer (a
-        Ctrl-C, an answer that does not unpickle) leaves answers in the pipes, so the env refuses
-        any further use."""
+        """Every shard's answer to ``command`` (None where it failed) and the first error (shard
+        0's first). The messages are pickled before any is sent, so a payload that does not pickle
+        leaves every shard as it was; the workers' go out first, then shard 0 answers here while
+        they work. Whatever else goes wrong between the first send and the last answer (a Ctrl-C,
+        an answer that does not unpickle) leaves answers in the pipes, so the env refuses any
+        further use."""
         if self.closed:
             raise RuntimeError("ShardedILCVectorEnv is closed")
         if self._broken:
             raise RuntimeError(f"ShardedILCVectorEnv was interrupted during {self._broken!r}: its workers may be "
                                "mid-step; close it and make a new one")
-        messages = [ForkingPickler.dumps((command, None if payloads is None else payloads[shard]))
-                    for shard in range(len(self._pipes))]
-        error: BaseException | None = None
-        answers: list[Any] = [None] * len(self._pipes)
+        shards = range(len(self._shards))
+        payload = [None if payloads is None else payloads[shard] for shard in shards]
+        messages = {shard: ForkingPickler.dumps((command, payload[shard])) for shard in shards
+                    if shard > 0 or command in _COPIED}  # shard 0's too where it gets copies
+        errors: list[BaseException | None] = [None] * len(self._shards)
+        answers: list[Any] = [None] * len(self._shards)
         try:
             sent = []
-            for shard, (pipe, message) in enumerate(zip(self._pipes, messages)):
+            for shard, pipe in zip(shards[1:], self._pipes):
                 try:
-                    pipe.send_bytes(message)
+                    pipe.send_bytes(messages[shard])
                     sent.append(shard)
                 except (BrokenPipeError, ConnectionError):
-                    error = error or self._dead(shard)
+                    errors[shard] = self._dead(shard)
+            try:
+                if command in _COPIED:  # what a worker would get, and what it would send back
+                    _, copied = ForkingPickler.loads(messages[0])
+                    answers[0] = ForkingPickler.loads(ForkingPickler.dumps(
+                        _answer(self._local, command, copied)))  # type: ignore[arg-type]
+                else:
+                    answers[0] = _answer(self._local, command, payload[0])  # type: ignore[arg-type]
+            except Exception as exc:  # noqa: BLE001 -- raised below, once the workers have answered
+                errors[0] = exc
             for shard in sent:
                 try:
-                    status, value = self._pipes[shard].recv()
+                    status, value = self._pipes[shard - 1].recv()
                 except (EOFError, ConnectionError):
-                    error = error or self._dead(shard)
+                    errors[shard] = self._dead(shard)
                     continue
                 if status == "error":
-                    error = error or value
+                    errors[shard] = value
                 else:
                     answers[shard] = value
         except BaseException:
             self._broken = command
             raise
-        return answers, error
+        return answers, next((e for e in errors if e is not None), None)
 
     # ------------------------------------------------------------------ gymnasium API
 
@@ -198,13 +214,14 @@ class ShardedILCVectorEnv(VectorEnv):
         the same order, by the sub-environment's own action check), so that no shard runs unless
         every shard would: one round trip a step."""
         rows = _action_rows(self.action_space, actions, self.num_envs)
+        check = self._local.envs[0]._check_action  # type: ignore[union-attr]
         for i, row in enumerate(rows):
             if self._autoreset[i]:
                 continue
             if not self._started[i]:
                 raise RuntimeError("the episode is over (or reset() was never called): call reset() first")
             try:
-                self._probe._check_action(row)
+                check(row)
             except ValueError as exc:
                 raise ValueError(f"sub-environment {i}: {exc}") from None
         return rows
@@ -243,8 +260,8 @@ class ShardedILCVectorEnv(VectorEnv):
                 process.join(timeout=5)
         for pipe in self._pipes:
             pipe.close()
-        if self._probe is not None:
-            self._probe.close()
+        if self._local is not None:
+            self._local.close()
         self.closed = True
 
     def __del__(self) -> None:
@@ -267,39 +284,46 @@ def _serve(pipe: Connection, env_fns: CloudpickleWrapper, first_index: int, num_
         try:
             if env is None:  # the first command is "describe": build the shard first
                 env = ZPathILCVectorEnv(env_fns.fn, num_threads=num_threads, first_index=first_index)
-            if command == "describe":
-                answer: Any = {"spaces": (env.single_observation_space, env.single_action_space),
-                               "metadata": dict(env.metadata), "render_mode": env.render_mode}
-            elif command == "reset":
-                seeds, options, run = payload
-                rows = env._reset_rows(seeds, options) if run else []
-                answer = (env._observations.copy(), rows)
-            elif command == "step":
-                infos = env._advance(env._check(payload))
-                answer = (env._observations.copy(), env._rewards.copy(), env._terminations.copy(),
-                          env._truncations.copy(), infos)
-            elif command == "render":
-                answer = env.render()
-            elif command == "call":
-                name, args, kwargs = payload
-                answer = env.call(name, *args, **kwargs)
-            elif command == "get_attr":
-                answer = env.get_attr(payload)
-            elif command == "set_attr":
-                env.set_attr(*payload)
-                answer = None
-            elif command == "close":
+            if command == "close":
                 env.close()
                 pipe.send(("ok", None))
                 break
-            else:
-                raise RuntimeError(f"unknown command {command!r}")
-            message = ForkingPickler.dumps(("ok", answer))  # here: an answer that does not pickle is an error
+            message = ForkingPickler.dumps(("ok", _answer(env, command, payload)))  # one that does not pickle: an error
         except Exception as exc:  # noqa: BLE001 -- sent to the main process, raised there
             _send_error(pipe, exc)
             continue
         pipe.send_bytes(message)
     pipe.close()
+
+
+_COPIED = ("call", "get_attr", "set_attr")
+"""The commands whose payload and answer shard 0 gets as copies, as a worker does."""
+
+
+def _answer(env: ZPathILCVectorEnv, command: str, payload: Any) -> Any:
+    """A shard's answer to ``command`` (what a worker sends back; shard 0 answers in the main process)."""
+    if command == "describe":
+        return {"spaces": (env.single_observation_space, env.single_action_space), "metadata": dict(env.metadata),
+                "render_mode": env.render_mode}
+    if command == "reset":
+        seeds, options, run = payload
+        rows = env._reset_rows(seeds, options) if run else []
+        return env._observations.copy(), rows
+    if command == "step":
+        infos = env._advance(env._check(payload))
+        return (env._observations.copy(), env._rewards.copy(), env._terminations.copy(), env._truncations.copy(),
+                infos)
+    if command == "render":
+        return env.render()
+    if command == "call":
+        name, args, kwargs = payload
+        return env.call(name, *args, **kwargs)
+    if command == "get_attr":
+        return env.get_attr(payload)
+    if command == "set_attr":
+        env.set_attr(*payload)
+        return None
+    raise RuntimeError(f"unknown command {command!r}")
 
 
 def _send_error(pipe: Connection, exc: Exception) -> None:

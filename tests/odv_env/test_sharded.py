@@ -124,7 +124,7 @@ def test_a_dead_worker_is_named():
     sharded = ShardedILCVectorEnv(mixed_fns()[:2], workers=2)
     try:
         sharded.reset(seed=0)
-        sharded._processes[1].kill()
+        sharded._processes[0].kill()  # shard 1's worker (shard 0 runs here)
         with pytest.raises(RuntimeError, match="worker of sub-environments 1..1 died"):
             sharded.step(np.zeros((2, 2), np.float32))
         with pytest.raises(RuntimeError, match="interrupted during 'step'"):  # the other shard ran: not usable
@@ -151,7 +151,7 @@ def test_an_interrupted_step_leaves_an_env_that_says_so_and_closes():
     sharded = ShardedILCVectorEnv(mixed_fns()[:2], workers=2)
     try:
         sharded.reset(seed=0)
-        pipe = sharded._pipes[1]
+        pipe = sharded._pipes[0]  # shard 1's
 
         class Interrupted:  # Ctrl-C while the main process waits for shard 1's answer
             def __getattr__(self, name):
@@ -160,10 +160,10 @@ def test_an_interrupted_step_leaves_an_env_that_says_so_and_closes():
             def recv(self):
                 raise KeyboardInterrupt
 
-        sharded._pipes[1] = Interrupted()
+        sharded._pipes[0] = Interrupted()
         with pytest.raises(KeyboardInterrupt):
             sharded.step(np.zeros((2, 2), np.float32))
-        sharded._pipes[1] = pipe
+        sharded._pipes[0] = pipe
         with pytest.raises(RuntimeError, match="interrupted during 'step'.*make a new one"):
             sharded.step(np.zeros((2, 2), np.float32))
     finally:
@@ -211,3 +211,19 @@ def test_sb3_adapter_reaches_the_workers_sub_envs_all_at_once():
             venv.env_method("settings_to_action", 0.5, 0.295, indices=[1])
     finally:
         venv.close()
+
+
+def test_shard_0_runs_in_this_process_and_gets_copies_as_the_workers_do():
+    fns = mixed_fns()[:3]
+    for workers in (1, 2, 3):
+        sharded, local = ShardedILCVectorEnv(fns, workers=workers), ZPathILCVectorEnv(fns, num_threads=1)
+        try:
+            assert len(sharded._processes) == workers - 1  # shard 0 is this process's
+            assert sharded._local.num_envs == sharded._shards[0][1]
+            run_both(sharded, local, 4, seed=2, scale=1.0)
+            sharded.set_attr("marker", [[0], [1], [2]])
+            sharded.get_attr("marker")[0].append(9)  # a copy, in every shard
+            assert sharded.get_attr("marker") == ([0], [1], [2])
+        finally:
+            sharded.close()
+            local.close()
