@@ -121,7 +121,7 @@ class GymnasiumVecEnv(VecEnv):
 
     def _all(self, indices: VecEnvIndices, what: str) -> None:
         if list(self._get_indices(indices)) != list(range(self.num_envs)):
-            raise NotImplementedError(f"{type(self.venv.unwrapped).__name__} keeps its sub-envs in other processes: "
+            raise NotImplementedError(f"{type(self.venv.unwrapped).__name__} keeps its sub-envs in shards, most in other processes: "
                                       f"{what} reaches all of them at once (indices=None), not some")
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:

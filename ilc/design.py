@@ -157,7 +157,7 @@ def dominant_frequency(
     check_choice(detrend, "detrend", ("constant", "linear"))
     pad_factor = check_int(pad_factor, "pad_factor", low=1)
     refine = bool(refine)
-    if axis not in (0, 1):
+    if isinstance(axis, bool) or axis not in (0, 1):
         raise ValueError(f"axis must be 0 (time along the columns) or 1 (along the rows), got {axis!r}")
     if axis == 1:
         if np.ndim(u_fb) != 2:

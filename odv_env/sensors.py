@@ -62,7 +62,8 @@ def gauss_markov(standard_normals: np.ndarray, dt: float, time_constant_s: float
 def _draw_inplace(rng: np.random.Generator, out: np.ndarray, scale: np.ndarray, markov: bool, phi: float,
                   sigma: np.ndarray) -> None:
     """``draw_noise``'s numbers into ``out`` (n, 3): numba's Generator draws NumPy's stream, number
-    for number, at half the cost of ``standard_normal(out=...)`` and the products after it."""
+    for number, at half the cost of ``standard_normal(out=...)`` and the products after it (without
+    the generator's lock: ``draw_noise`` makes its own from the seed)."""
     n = out.shape[0]
     for k in range(n):
         for j in range(3):
@@ -84,11 +85,13 @@ def draw_noise(sensor: SensorParams, n: int, dt: float, seed: int | Sequence[int
     block ``standard_normal((n, 3)) * (σ_x, σ_y, σ_θ)``, then, for the Gauss-Markov model, a second
     block turned into the correlated part (``gauss_markov``) and added."""
     out = np.empty((n, 3)) if out is None else out
-    if out.shape != (n, 3) or out.dtype != np.float64:
-        raise ValueError(f"out must be a float64 array of shape {(n, 3)}, got {out.dtype} {out.shape}")
+    if not (isinstance(out, np.ndarray) and out.shape == (n, 3) and out.dtype == np.float64
+            and out.flags.c_contiguous and out.flags.writeable):
+        raise ValueError(f"out must be a writeable, C-contiguous float64 array of shape {(n, 3)}, got {out!r:.80}")
     markov = sensor.model == "gauss-markov"
     phi = math.exp(-dt / sensor.markov_time_constant_s) if markov else 0.0
-    _draw_inplace(np.random.default_rng(seed), out,
-                  np.array([sensor.position_noise_m, sensor.position_noise_m, sensor.orientation_noise_rad]), markov,
-                  phi, np.array([sensor.markov_position_m, sensor.markov_position_m, sensor.markov_orientation_rad]))
+    scale = np.array([sensor.position_noise_m, sensor.position_noise_m, sensor.orientation_noise_rad], dtype=np.float64)
+    sigma = np.array([sensor.markov_position_m, sensor.markov_position_m, sensor.markov_orientation_rad],
+                     dtype=np.float64)
+    _draw_inplace(np.random.default_rng(seed), out, scale, markov, phi, sigma)
     return out

@@ -47,7 +47,8 @@ __all__ = ["ShardedILCVectorEnv"]
 
 
 class ShardedILCVectorEnv(VectorEnv):
-    """N ``ZPathILCEnv`` sub-environments over ``workers`` processes (see the module docstring)."""
+    """N ``ZPathILCEnv`` sub-environments in ``workers`` shards, all but the first in worker
+    processes (see the module docstring)."""
 
     unwrapped_sub_envs = True
     """Its sub-environments are bare ``ZPathILCEnv`` (``ZPathILCVectorEnv`` takes no wrapped ones):
@@ -57,7 +58,9 @@ class ShardedILCVectorEnv(VectorEnv):
                  context: str | None = None) -> None:
         """``workers``: shards, the first in this process (so ``workers - 1`` worker processes);
         ``num_threads``: numba threads per shard (1: the shards are the parallelism); ``context``: a
-        ``multiprocessing`` start method (default forkserver, else spawn)."""
+        ``multiprocessing`` start method (default forkserver, else spawn; not fork: shard 0 runs
+        numba's threads in this process, and a process forked from one that has used OpenMP aborts
+        at its first parallel call)."""
         self._pipes: list[Connection] = []  # shard s > 0 is served through pipe s - 1
         self._processes: list[Any] = []
         self._local: ZPathILCVectorEnv | None = None
@@ -70,6 +73,9 @@ class ShardedILCVectorEnv(VectorEnv):
             raise ValueError(f"num_threads must be an int >= 1, got {num_threads!r}")
         if context is None:
             context = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+        if context == "fork":
+            raise ValueError("context='fork' is not safe here (shard 0 runs numba's threads in this process): "
+                             "use 'forkserver' or 'spawn'")
         ctx = multiprocessing.get_context(context)
         self.num_envs, self.workers, self.num_threads = n, int(workers), int(num_threads)
         bounds = np.linspace(0, n, self.workers + 1).round().astype(int)
@@ -83,7 +89,7 @@ class ShardedILCVectorEnv(VectorEnv):
                 child.close()
                 self._pipes.append(parent)
                 self._processes.append(process)
-            start, stop = self._shards[0]  # made while the workers build theirs
+            start, stop = self._shards[0]  # made while the workers build theirs (they start at once)
             self._local = ZPathILCVectorEnv(env_fns[start:stop], num_threads=self.num_threads, first_index=start)
             shapes = self._gather("describe")
             for (start, _), shape in zip(self._shards[1:], shapes[1:]):  # SyncVectorEnv's check, across shards
@@ -164,7 +170,8 @@ class ShardedILCVectorEnv(VectorEnv):
                 else:
                     answers[shard] = value
         except BaseException:
-            self._broken = command
+            if self._pipes:  # with no workers there are no answers left in pipes: as the in-process env
+                self._broken = command
             raise
         return answers, next((e for e in errors if e is not None), None)
 
@@ -197,7 +204,7 @@ class ShardedILCVectorEnv(VectorEnv):
         try:
             answers = self._gather("step", [rows[start:stop] for start, stop in self._shards])
         except Exception as exc:
-            if self._broken or self.closed:
+            if self._broken or self.closed or not self._pipes:  # no workers: no other shard ran
                 raise
             self._broken = "step"  # a shard failed (died, or refused what the checks here passed): the others ran
             raise RuntimeError(f"a shard failed in a step the others ran; close this env: {exc}") from exc
@@ -260,9 +267,9 @@ class ShardedILCVectorEnv(VectorEnv):
                 process.join(timeout=5)
         for pipe in self._pipes:
             pipe.close()
+        self.closed = True
         if self._local is not None:
             self._local.close()
-        self.closed = True
 
     def __del__(self) -> None:
         try:
@@ -275,19 +282,24 @@ def _serve(pipe: Connection, env_fns: CloudpickleWrapper, first_index: int, num_
     """A worker: one ``ZPathILCVectorEnv`` of the shard's sub-environments, serving its pipe.
     Ctrl-C is the main process's to handle (it closes the workers): a worker ignores it."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    env = None
+    env, failed = None, None
+    try:  # at once, while the main process builds shard 0; a failure is the first command's answer
+        env = ZPathILCVectorEnv(env_fns.fn, num_threads=num_threads, first_index=first_index)
+    except Exception as exc:  # noqa: BLE001
+        failed = exc
     while True:
         try:
             command, payload = pipe.recv()
         except EOFError:  # the main process is gone
             break
         try:
-            if env is None:  # the first command is "describe": build the shard first
-                env = ZPathILCVectorEnv(env_fns.fn, num_threads=num_threads, first_index=first_index)
             if command == "close":
-                env.close()
+                if env is not None:
+                    env.close()
                 pipe.send(("ok", None))
                 break
+            if env is None:
+                raise failed  # type: ignore[misc]
             message = ForkingPickler.dumps(("ok", _answer(env, command, payload)))  # one that does not pickle: an error
         except Exception as exc:  # noqa: BLE001 -- sent to the main process, raised there
             _send_error(pipe, exc)
@@ -296,8 +308,9 @@ def _serve(pipe: Connection, env_fns: CloudpickleWrapper, first_index: int, num_
     pipe.close()
 
 
-_COPIED = ("call", "get_attr", "set_attr")
-"""The commands whose payload and answer shard 0 gets as copies, as a worker does."""
+_COPIED = ("describe", "call", "get_attr", "set_attr")
+"""The commands whose payload and answer shard 0 gets as copies, as a worker does (the spaces
+too: seeding the vector env's spaces must not touch sub-environment 0's)."""
 
 
 def _answer(env: ZPathILCVectorEnv, command: str, payload: Any) -> Any:

@@ -354,7 +354,7 @@ def spectral_features(u_fb: np.ndarray, u_ff: np.ndarray, dt: float, high_freque
     (0 when u_ff = 0). Every column is computed on its own (a non-finite one spoils only itself), so
     a batch gives each pass what it gives alone.
     """
-    if time_axis not in (0, 1):
+    if isinstance(time_axis, bool) or time_axis not in (0, 1):
         raise ValueError(f"time_axis must be 0 or 1, got {time_axis!r}")
     n, m = u_fb.shape[time_axis], u_fb.shape[1 - time_axis]
     omega = np.zeros(m)

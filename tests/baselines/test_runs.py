@@ -184,8 +184,10 @@ def test_ctrl_c_with_subprocess_envs_saves_a_checkpoint_and_exits_130_without_a_
                "--n-envs", "2", "--vec-env", "subproc", "--total-timesteps", "100000", "--checkpoint-freq", "32",
                "--eval-freq", "100000", "--no-progress"]
     # A terminal's Ctrl-C signals the whole foreground process group: the trainer and its workers.
+    # SIGINT at its default in the trainer: a shell's background job (`pytest ... &`) starts with it
+    # ignored, and an ignored disposition is inherited, so the test would then measure nothing
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                               start_new_session=True)
+                               start_new_session=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         deadline = time.monotonic() + 240  # generous: a loaded CI machine starts three processes
         while not train.checkpoint_folders(out):

@@ -24,8 +24,9 @@ def test_white_noise_is_the_seeded_standard_normals_scaled():
     out = np.empty((500, 3))
     assert draw_noise(s, 500, 0.01, [3, 1], out=out) is out
     np.testing.assert_array_equal(out, expected)
-    with pytest.raises(ValueError, match=r"out must be a float64 array of shape \(500, 3\)"):
-        draw_noise(s, 500, 0.01, [3, 1], out=np.empty((500, 3), dtype=np.float32))
+    for bad in (np.empty((500, 3), dtype=np.float32), np.empty((3, 500)).T, np.empty((500, 3))[::-1]):
+        with pytest.raises(ValueError, match=r"out must be a writeable, C-contiguous float64 array of shape \(500, 3\)"):
+            draw_noise(s, 500, 0.01, [3, 1], out=bad)
 
 
 def test_gauss_markov_noise_adds_a_stationary_exponentially_correlated_error():

@@ -1,6 +1,7 @@
-"""``ODV-ZPathILC-v0`` over worker processes (``make_vec(..., workers=W)``, ``ShardedILCVectorEnv``):
-the same vector environment as the in-process one -- every sub-environment, every info and mask,
-the autoresets, the reset masks, the errors -- with its sub-environments in W processes."""
+"""``ODV-ZPathILC-v0`` in shards (``make_vec(..., workers=W)``, ``ShardedILCVectorEnv``): the same
+vector environment as the in-process one -- every sub-environment, every info and mask, the
+autoresets, the reset masks, the errors -- with its sub-environments in W shards, shard 0 in this
+process and the others in W - 1 worker processes."""
 
 from __future__ import annotations
 
@@ -227,3 +228,22 @@ def test_shard_0_runs_in_this_process_and_gets_copies_as_the_workers_do():
         finally:
             sharded.close()
             local.close()
+
+
+def test_fork_is_refused_a_failing_env_function_is_named_and_one_shard_fails_as_the_in_process_env():
+    with pytest.raises(ValueError, match="context='fork' is not safe here"):
+        ShardedILCVectorEnv(mixed_fns()[:2], workers=2, context="fork")
+    bad = functools.partial(ZPathILCEnv, script=ILC_PATH, iterations=0)
+    with pytest.raises(ValueError, match="iterations must be an int >= 1"):  # the worker's own error
+        ShardedILCVectorEnv([mixed_fns()[0], bad], workers=2)
+    alone = ShardedILCVectorEnv(mixed_fns()[:2], workers=1)
+    try:
+        alone.reset(seed=0)
+        with pytest.raises(ValueError, match="sub-environment 1: action must be finite"):
+            alone.step(np.array([[0, 0], [np.nan, 0]], np.float32))
+        alone._local.envs[1]._step_settings = None  # a failure mid-step: raised as it is, nothing else ran
+        with pytest.raises(TypeError):
+            alone.step(np.zeros((2, 2), np.float32))
+        assert not alone._broken
+    finally:
+        alone.close()
