@@ -6,7 +6,8 @@ compare across runs; the script prints the load average too).
           ``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")`` for N = 1, 2, 8, 32
           (the N updates vectorised, the N passes in one batched kernel call on all cores);
           goal N = 8 >= 1.8x on 2 cores; and the same with ``workers=2`` for N = 2, 8, 32 (two
-          worker processes of N/2 sub-envs, one thread each: the bookkeeping on both cores too); and
+          shards of N/2 sub-envs on one thread each, shard 0 in this process and the other in a
+          worker process: the bookkeeping on both cores too); and
           N = 2 with the batch kernel's old form (each pass on views of the batch arrays, whose
           state rows share cache lines: false sharing), to show what its per-pass copies buy.
   ZPATH   ``ODV-ZPath-v0``: one single env against the batched env with N = 64 (every period of
