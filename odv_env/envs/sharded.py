@@ -41,7 +41,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import CloudpickleWrapper, batch_space
 
 from .vector import ZPathILCVectorEnv
-from .vector_args import _action_rows, _reset_mask, _seeds
+from .vector_args import _action_rows, _check_count, _reset_mask, _seeds
 
 __all__ = ["ShardedILCVectorEnv"]
 
@@ -67,17 +67,14 @@ class ShardedILCVectorEnv(VectorEnv):
         self.closed, self._broken = False, ""
         env_fns = list(env_fns)
         n = len(env_fns)
-        if not (isinstance(workers, (int, np.integer)) and not isinstance(workers, bool) and 1 <= workers <= n):
-            raise ValueError(f"workers must be an int in [1, num_envs = {n}], got {workers!r}")
-        if not (isinstance(num_threads, (int, np.integer)) and not isinstance(num_threads, bool) and num_threads >= 1):
-            raise ValueError(f"num_threads must be an int >= 1, got {num_threads!r}")
+        workers, num_threads = _check_count(workers, "workers", ("num_envs", n)), _check_count(num_threads, "num_threads")
         if context is None:
             context = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
         if context == "fork":
             raise ValueError("context='fork' is not safe here (shard 0 runs numba's threads in this process): "
                              "use 'forkserver' or 'spawn'")
         ctx = multiprocessing.get_context(context)
-        self.num_envs, self.workers, self.num_threads = n, int(workers), int(num_threads)
+        self.num_envs, self.workers, self.num_threads = n, workers, num_threads
         bounds = np.linspace(0, n, self.workers + 1).round().astype(int)
         self._shards = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:])]
         try:

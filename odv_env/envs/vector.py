@@ -53,7 +53,7 @@ from ..parallel import FasterOf, jit_variant
 from ..simulator import KernelArrays
 from ..trial import run_trials
 from .trial_to_trial import spectral_features
-from .vector_args import _action_rows, _check_num_envs, _reset_mask, _seeds
+from .vector_args import _action_rows, _check_count, _reset_mask, _seeds
 from .zpath import _period
 
 __all__ = ["ZPathILCVectorEnv", "ZPathVectorEnv", "make_zpath_ilc_vector", "make_zpath_vector"]
@@ -399,7 +399,7 @@ def _env_fns(cls_path: str, num_envs: int, kwargs: dict[str, Any]) -> list[Calla
     import importlib
 
     cls = getattr(importlib.import_module(module), name)
-    return [functools.partial(cls, **kwargs) for _ in range(_check_num_envs(num_envs))]
+    return [functools.partial(cls, **kwargs) for _ in range(_check_count(num_envs, "num_envs"))]
 
 
 def make_zpath_ilc_vector(num_envs: int = 1, num_threads: int | None = None, workers: int = 1,
@@ -412,9 +412,7 @@ def make_zpath_ilc_vector(num_envs: int = 1, num_threads: int | None = None, wor
     worker processes, so the bookkeeping runs on every core too
     (``odv_env.envs.sharded.ShardedILCVectorEnv``)."""
     fns = _env_fns("odv_env.envs.zpath_ilc:ZPathILCEnv", num_envs, kwargs)
-    if not (isinstance(workers, (int, np.integer)) and not isinstance(workers, bool) and workers >= 1):
-        raise ValueError(f"workers must be an int >= 1, got {workers!r}")
-    if workers == 1:
+    if _check_count(workers, "workers") == 1:
         return ZPathILCVectorEnv(fns, num_threads)
     from .sharded import ShardedILCVectorEnv  # imports this module
 

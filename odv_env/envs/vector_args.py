@@ -12,10 +12,15 @@ from gymnasium.vector.utils import iterate
 __all__: list[str] = []  # private to odv_env.envs
 
 
-def _check_num_envs(num_envs: Any) -> int:
-    if not (isinstance(num_envs, (int, np.integer)) and not isinstance(num_envs, bool) and num_envs >= 1):
-        raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
-    return int(num_envs)
+def _check_count(value: Any, name: str, most: tuple[str, int] | None = None) -> int:
+    """``value`` as an int >= 1 (a bool is not one), and at most ``most = (its name, bound)``."""
+    ok = isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value >= 1
+    if most is None:
+        if not ok:
+            raise ValueError(f"{name} must be an int >= 1, got {value!r}")
+    elif not (ok and value <= most[1]):
+        raise ValueError(f"{name} must be an int in [1, {most[0]} = {most[1]}], got {value!r}")
+    return int(value)
 
 
 def _seeds(seed: int | Sequence[int | None] | None, n: int) -> list[int | None]:
