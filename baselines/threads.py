@@ -9,9 +9,12 @@ and any process spawned afterwards; so call :func:`pin_threads` first thing.
 
 from __future__ import annotations
 
+import contextlib
 import os
+from typing import Iterator
 
-__all__ = ["BLAS_VARIABLES", "NUMBA_VARIABLE", "thread_variables", "pin_threads", "pin_torch_threads"]
+__all__ = ["BLAS_VARIABLES", "NUMBA_VARIABLE", "thread_variables", "pin_threads", "pinned_for_children",
+           "pin_torch_threads"]
 
 BLAS_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 """The variables that size BLAS's and OpenMP's thread pools."""
@@ -27,6 +30,22 @@ def pin_threads(numba: bool = True) -> None:
     """One thread for BLAS/OpenMP (and numba when ``numba``), unless the user set a count already."""
     for name, value in thread_variables(numba).items():
         os.environ.setdefault(name, value)
+
+
+@contextlib.contextmanager
+def pinned_for_children(numba: bool = True) -> Iterator[None]:
+    """Within the block, the variables of :func:`pin_threads` (unless the user set them) for the
+    processes started in it; this process's environment as it was afterwards. Numba re-reads the
+    environment at every compile and refuses a thread count other than its running pool's, so a
+    process that keeps ``NUMBA_NUM_THREADS=1`` after starting its workers would fail at its next
+    compile."""
+    added = {name: value for name, value in thread_variables(numba).items() if name not in os.environ}
+    os.environ.update(added)
+    try:
+        yield
+    finally:
+        for name in added:
+            os.environ.pop(name, None)
 
 
 def pin_torch_threads() -> None:

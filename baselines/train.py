@@ -44,7 +44,7 @@ from .runs import (  # noqa: F401  (re-exported: the run-folder API was train's)
     CHANGEABLE_ON_RESUME, CHECKPOINTS, FLAGS, IDENTITY_KEYS, RunFolderError, _plain, check_same_run,
     checkpoint_folders, eval_history, latest_checkpoint, prepare_run_folder, read_run_config, save_checkpoint,
 )
-from .threads import pin_threads, pin_torch_threads
+from .threads import pin_torch_threads, pinned_for_children
 from .zoo import HYPERPARAMS_DIR, ZOO_KEYS, _python_literal, algorithms, load_hyperparams  # noqa: F401  (re-exported)
 
 LEARNED_ACTION_RANGES = {"gamma_range": (0.0, 2.0 ** 0.5), "t_l_range": (0.1, 1.0)}
@@ -156,12 +156,6 @@ def make_vec_env(env_id: str, n_envs: int, seed: int, env_kwargs: dict[str, Any]
         venv.action_space.seed(seed)
         return VecMonitor(venv)
 
-    if vec_env == "subproc" and n_envs > 1:
-        # One thread per worker for BLAS/OpenMP/numba: the envs are the parallelism; idle pool threads
-        # that spin would steal the other core. Spawned workers read these when they start (only
-        # then: this process's numba has read its settings already, and numba refuses a thread
-        # count changed under a running pool at its next compile).
-        pin_threads()
     from odv_env.tracks import TRACK_ENV_ID
 
     if env_id in odv_env.ENV_IDS:
@@ -169,8 +163,14 @@ def make_vec_env(env_id: str, n_envs: int, seed: int, env_kwargs: dict[str, Any]
     elif env_id == TRACK_ENV_ID:
         env_id = f"odv_env.tracks:{env_id}"
     if vec_env == "subproc" and n_envs > 1:
-        return sb3_make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs, vec_env_cls=SubprocVecEnv,
-                                vec_env_kwargs={"start_method": "spawn"}, wrapper_class=_leave_interrupts_to_the_parent)
+        # One thread per worker for BLAS/OpenMP/numba: the envs are the parallelism; idle pool threads
+        # that spin would steal the other core. The workers read these as they start (in the
+        # constructor); this process keeps its own settings (numba refuses a thread count changed
+        # under its running pool at its next compile).
+        with pinned_for_children():
+            return sb3_make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs,
+                                    vec_env_cls=SubprocVecEnv, vec_env_kwargs={"start_method": "spawn"},
+                                    wrapper_class=_leave_interrupts_to_the_parent)
     return sb3_make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs, vec_env_cls=DummyVecEnv)
 
 

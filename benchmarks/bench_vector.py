@@ -9,13 +9,22 @@ compare across runs; the script prints the load average too).
           shards of N/2 sub-envs on one thread each, shard 0 in this process and the other in a
           worker process: the bookkeeping on both cores too); and
           N = 2 with the batch kernel's old form (each pass on views of the batch arrays, whose
-          state rows share cache lines: false sharing), to show what its per-pass copies buy.
+          state rows share cache lines: false sharing), to show what its per-pass copies buy; and
+          N = 2 as SB3's ``SubprocVecEnv`` (``--vec-env subproc``, what training compares with).
   ZPATH   ``ODV-ZPath-v0``: one single env against the batched env with N = 64 (every period of
           the 64 in one jitted call); goal >= 3x.
   TRAIN   SB3 SAC and PPO training steps/s on ``ODV-ZPathILC-v0`` with the shipped hyperparameters
           (2 envs) and ``--vec-env batched`` against ``subproc`` and ``dummy``; evaluation and
           checkpoints out of the way, so the figure is environment plus learning. ``--repeats``
-          runs of each, in turns; medians of the rates and of the paired ratios.
+          runs of each, in turns; medians of the rates and of the paired ratios. Two rates per
+          run: the steady one (first step to the end of learning: what a long run sees) and the
+          whole run's (the run's own summary, which also counts the first reset -- in a fresh
+          ``subproc`` worker that loads the compiled kernel -- and closing the envs: in short
+          runs a large share, which flatters the in-process kinds). And the share of the steady
+          time spent collecting rollouts: only that part can speed up, by at most the env-side
+          bound the ILC section measures (at N = 2 on C cores no env passes C x one env, and
+          ``subproc`` already gives the ratio shown), so the script prints the bound on batched
+          training against subproc that follows (Amdahl's law).
 
   KERNEL  ``odv_env.simulate_batch`` (8 passes a call, with its packing and noise drawing) on 2
           numba threads against 1: how far the batched passes scale on this machine's two cores
@@ -26,8 +35,8 @@ environments of one comparison are measured in turns: 3 x ``--repeats`` rounds, 
 one a window of ``--seconds``/3, after a warm-up round that compiles the numba code; reported are
 each one's median rate and the median of its per-round ratios to the single env (the host's speed
 drifts during a run; measured in turns, the drift hits both sides of a ratio alike).
-Usage: python benchmarks/bench_vector.py [--seconds 3] [--repeats 2] [--train-steps 1024]
-       [--skip-train] [--json]
+Usage: python benchmarks/bench_vector.py [--seconds 3] [--repeats 2] [--train-steps 2048]
+       [--skip-train | --train-only] [--json]
 """
 
 from __future__ import annotations
@@ -104,6 +113,32 @@ class OldKernelMeter(Meter):
             kernel.run_passes = current
 
 
+class SubprocMeter(Meter):
+    """Steps/s of the ``--vec-env subproc`` env training uses (SB3's ``SubprocVecEnv``, one spawned
+    worker per sub-env, ``baselines.train.make_vec_env``) with N = n: the env side of the training
+    comparison. Two workers on two cores can give at most 2x one env, so its ratio to the single env
+    bounds what any env on this machine could gain over it."""
+
+    def __init__(self, env_id: str, n: int, scale: float) -> None:
+        from baselines.train import make_vec_env
+
+        self.n = n
+        self.env = make_vec_env(env_id, n, 0, {}, "subproc")
+        self.pool = _actions(self.env.action_space, np.random.default_rng(0), scale, (16, n))
+        self.env.reset()
+        self.steps = 0
+
+    def window(self, seconds: float) -> float:
+        env, pool, start, steps = self.env, self.pool, time.perf_counter(), 0
+        while True:
+            env.step(pool[self.steps % 16])  # SB3 vector envs reset finished sub-envs themselves
+            self.steps += 1
+            steps += 1
+            if steps % 4 == 0 and time.perf_counter() - start >= seconds:
+                break
+        return steps * self.n / (time.perf_counter() - start)
+
+
 class KernelMeter:
     """Passes/s of ``odv_env.simulate_batch`` (8 Z-path passes a call) on ``threads`` numba threads:
     the batched passes' scaling from one core to two on this machine, measured in the same run."""
@@ -146,22 +181,65 @@ def interleaved(meters: dict[str, Meter], seconds: float, rounds: int) -> dict[s
                    "x_single": float(np.median(np.divide(v, rates["single"])))} for name, v in rates.items()}
 
 
-def train_rate(algo: str, vec_env: str, steps: int) -> float:
-    """SB3 training steps/s (the run's own summary) on the shipped hyperparameters."""
+class _Clock:
+    """An SB3 callback's clock: the time and step count at the first step and at the end of
+    learning, so that a run's steady rate leaves out what only its start and end cost (the first
+    reset, which loads the compiled kernel in every fresh subprocess worker, and closing the envs);
+    and, in between, the time spent collecting rollouts (policy and environment steps; the rest is
+    learning), SB3 calling ``_on_rollout_start``/``_on_rollout_end`` around every collection."""
+
+    @staticmethod
+    def callback():
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        class Clock(BaseCallback):
+            first: tuple[float, int] | None = None
+            last: tuple[float, int] | None = None
+            collecting = 0.0
+            _since: float | None = None
+
+            def _on_rollout_start(self) -> None:
+                self._since = time.perf_counter()
+
+            def _on_step(self) -> bool:
+                if self.first is None:
+                    self.first = (time.perf_counter(), self.num_timesteps)
+                    self._since = self.first[0]  # the collection time counts from here too
+                return True
+
+            def _on_rollout_end(self) -> None:
+                if self.first is not None and self._since is not None:
+                    self.collecting += time.perf_counter() - self._since
+                self._since = None
+
+            def _on_training_end(self) -> None:
+                self.last = (time.perf_counter(), self.num_timesteps)
+
+        return Clock()
+
+
+def train_rate(algo: str, vec_env: str, steps: int) -> tuple[float, float, float]:
+    """SB3 training steps/s on the shipped hyperparameters: the whole run's (the run's own summary:
+    learning, the first reset and closing the envs), the steady one (first step to the end of
+    learning: what a long run sees), and the share of the steady time spent collecting rollouts."""
     from baselines import train
 
+    clock = _Clock.callback()
     with tempfile.TemporaryDirectory() as out:
         config = train.TrainConfig(algo=algo, total_timesteps=steps, seed=0, out=out, vec_env=vec_env,
                                    eval_freq=10**9, checkpoint_freq=10**9)
-        return float(train.train(config, progress_bar=False)["steps_per_s"])
+        whole = float(train.train(config, progress_bar=False, callbacks=[clock])["steps_per_s"])
+    (t0, n0), (t1, n1) = clock.first, clock.last
+    return whole, (n1 - n0) / (t1 - t0), clock.collecting / (t1 - t0)
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=3.0)
     parser.add_argument("--repeats", type=int, default=2)
-    parser.add_argument("--train-steps", type=int, default=1024)
+    parser.add_argument("--train-steps", type=int, default=2048)
     parser.add_argument("--skip-train", action="store_true")
+    parser.add_argument("--train-only", action="store_true", help="only the SB3 training rates")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     report: dict = {"load_average_start": os.getloadavg(), "cores": len(os.sched_getaffinity(0))}
@@ -170,43 +248,63 @@ def main(argv: list[str] | None = None) -> int:
         print(line, file=sys.stderr, flush=True)
 
     rounds = max(1, args.repeats) * 3
-    kernel = interleaved({"single": KernelMeter(1), "threads_2": KernelMeter(2)}, args.seconds / 3, rounds)
-    report["kernel"] = kernel
-    say(f"simulate_batch, 8 passes a call: 1 thread {kernel['single']['steps_per_s']:.0f} passes/s, 2 threads "
-        f"{kernel['threads_2']['steps_per_s']:.0f} passes/s = {kernel['threads_2']['x_single']:.2f} x")
-    meters = {"single": Meter(ILC, None, 1.0), **{f"batched_{n}": Meter(ILC, n, 1.0) for n in (1, 2, 8, 32)},
-              **{f"workers2_{n}": Meter(ILC, n, 1.0, workers=2) for n in (2, 8, 32)},
-              "oldkernel_2": OldKernelMeter(ILC, 2, 1.0)}
-    ilc = interleaved(meters, args.seconds / 3, rounds)
-    for meter in meters.values():
-        meter.env.close()  # the workers' processes
-    report["ilc"] = ilc
-    say(f"ODV-ZPathILC-v0 single env: {ilc['single']['steps_per_s']:.1f} steps/s")
-    for name, row in ilc.items():
-        if name != "single":
-            kind, n = name.split("_")
-            label = {"batched": "batched", "workers2": "batched on 2 workers",
-                     "oldkernel": "batched, the kernel's old form (views)"}[kind]
-            say(f"ODV-ZPathILC-v0 {label} N={n}: {row['steps_per_s']:.1f} steps/s = {row['x_single']:.2f} x single")
-    zpath = interleaved({"single": Meter(ZPATH, None, 0.2), "batched_64": Meter(ZPATH, 64, 0.2)}, args.seconds / 3,
-                        rounds)
-    report["zpath"] = zpath
-    say(f"ODV-ZPath-v0 single env: {zpath['single']['steps_per_s']:.0f} steps/s; batched N=64: "
-        f"{zpath['batched_64']['steps_per_s']:.0f} steps/s = {zpath['batched_64']['x_single']:.2f} x")
+    if not args.train_only:
+        kernel = interleaved({"single": KernelMeter(1), "threads_2": KernelMeter(2)}, args.seconds / 3, rounds)
+        report["kernel"] = kernel
+        say(f"simulate_batch, 8 passes a call: 1 thread {kernel['single']['steps_per_s']:.0f} passes/s, 2 threads "
+            f"{kernel['threads_2']['steps_per_s']:.0f} passes/s = {kernel['threads_2']['x_single']:.2f} x")
+        meters = {"single": Meter(ILC, None, 1.0), **{f"batched_{n}": Meter(ILC, n, 1.0) for n in (1, 2, 8, 32)},
+                  **{f"workers2_{n}": Meter(ILC, n, 1.0, workers=2) for n in (2, 8, 32)},
+                  "oldkernel_2": OldKernelMeter(ILC, 2, 1.0), "subproc_2": SubprocMeter(ILC, 2, 1.0)}
+        ilc = interleaved(meters, args.seconds / 3, rounds)
+        for meter in meters.values():
+            meter.env.close()  # the workers' processes
+        report["ilc"] = ilc
+        say(f"ODV-ZPathILC-v0 single env: {ilc['single']['steps_per_s']:.1f} steps/s")
+        for name, row in ilc.items():
+            if name != "single":
+                kind, n = name.split("_")
+                label = {"batched": "batched", "workers2": "batched on 2 workers",
+                         "oldkernel": "batched, the kernel's old form (views)",
+                         "subproc": "SB3 SubprocVecEnv (train's --vec-env subproc)"}[kind]
+                say(f"ODV-ZPathILC-v0 {label} N={n}: {row['steps_per_s']:.1f} steps/s = {row['x_single']:.2f} x single")
+        sub = ilc["subproc_2"]["x_single"]
+        report["env_bound_x_subproc"] = report["cores"] / sub
+        say(f"so at N = 2 on {report['cores']} cores, where no env can pass {report['cores']} x one env, batched can be at "
+            f"most {report['env_bound_x_subproc']:.2f} x subproc (it is {ilc['batched_2']['x_single'] / sub:.2f} x)")
+        zpath = interleaved({"single": Meter(ZPATH, None, 0.2), "batched_64": Meter(ZPATH, 64, 0.2)}, args.seconds / 3,
+                            rounds)
+        report["zpath"] = zpath
+        say(f"ODV-ZPath-v0 single env: {zpath['single']['steps_per_s']:.0f} steps/s; batched N=64: "
+            f"{zpath['batched_64']['steps_per_s']:.0f} steps/s = {zpath['batched_64']['x_single']:.2f} x")
     if not args.skip_train:
         report["train"] = {}
         kinds = ("batched", "subproc", "dummy")
         for algo in ("sac", "ppo"):
-            runs: dict[str, list[float]] = {kind: [] for kind in kinds}
+            runs: dict[str, dict[str, list[float]]] = {part: {kind: [] for kind in kinds}
+                                                       for part in ("whole", "steady", "collecting")}
             for r in range(max(1, args.repeats)):  # in turns, as above: the host's drift hits every kind alike
                 for kind in kinds if r % 2 else kinds[::-1]:
-                    runs[kind].append(train_rate(algo, kind, args.train_steps))
-            rates = {kind: float(np.median(v)) for kind, v in runs.items()}
-            ratios = {f"batched_x_{kind}": float(np.median(np.divide(runs["batched"], runs[kind])))
-                      for kind in ("subproc", "dummy")}
-            report["train"][algo] = {**rates, **ratios}
-            say(f"{algo} training steps/s: batched {rates['batched']:.1f}, subproc {rates['subproc']:.1f} "
-                f"({ratios['batched_x_subproc']:.2f} x), dummy {rates['dummy']:.1f} ({ratios['batched_x_dummy']:.2f} x)")
+                    for part, value in zip(("whole", "steady", "collecting"), train_rate(algo, kind, args.train_steps)):
+                        runs[part][kind].append(value)
+            report["train"][algo] = {"collecting_share": {kind: float(np.median(v)) for kind, v in runs["collecting"].items()}}
+            for part, label in (("steady", "steady (first step to end of learning)"),
+                                ("whole", "whole run (with the first reset and closing the envs)")):
+                rates = {kind: float(np.median(v)) for kind, v in runs[part].items()}
+                ratios = {f"batched_x_{kind}": float(np.median(np.divide(runs[part]["batched"], runs[part][kind])))
+                          for kind in ("subproc", "dummy")}
+                report["train"][algo][part] = {**rates, **ratios}
+                say(f"{algo} training steps/s, {label}: batched {rates['batched']:.1f}, subproc {rates['subproc']:.1f} "
+                    f"({ratios['batched_x_subproc']:.2f} x), dummy {rates['dummy']:.1f} "
+                    f"({ratios['batched_x_dummy']:.2f} x)")
+            share = report["train"][algo]["collecting_share"]
+            line = (f"{algo} share of the steady time collecting rollouts (policy and env steps; the rest is learning): "
+                    + ", ".join(f"{kind} {share[kind]:.0%}" for kind in kinds))
+            if "ilc" in report:  # Amdahl: only the collecting share can speed up, by at most the env bound
+                bound = 1 / ((1 - share["subproc"]) + share["subproc"] / report["env_bound_x_subproc"])
+                report["train"][algo]["bound_x_subproc"] = bound
+                line += f"; so batched training can be at most ~{bound:.2f} x subproc on this machine"
+            say(line)
     report["load_average_end"] = os.getloadavg()
     say(f"load average (1, 5, 15 min): start {report['load_average_start']}, end {report['load_average_end']}")
     if args.json:

@@ -98,6 +98,27 @@ def test_unbatch_infos_follows_the_masks_and_nests():
     assert unbatch_infos(infos, 2) == [{"a": 1.0}, {"s": {"x": 4.0}}]
 
 
+def test_subproc_workers_are_pinned_but_this_process_keeps_its_environment(monkeypatch):
+    """The workers start with one thread per pool; this process's environment is as it was (a
+    NUMBA_NUM_THREADS=1 left behind made numba refuse its next compile here)."""
+    import os
+
+    from baselines.threads import pinned_for_children, thread_variables
+
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "3")  # the user's own setting stays, inside and after
+    before = dict(os.environ)
+    with pinned_for_children():
+        assert os.environ["OPENBLAS_NUM_THREADS"] == "3"
+        assert all(os.environ[name] == "1" for name in thread_variables() if name != "OPENBLAS_NUM_THREADS")
+    assert dict(os.environ) == before
+    venv = train.make_vec_env("Pendulum-v1", 2, 0, {}, "subproc")
+    try:
+        assert dict(os.environ) == before
+        assert len(venv.reset()) == 2
+    finally:
+        venv.close()
+
+
 def test_batched_needs_a_native_vector_env():
     with pytest.raises(ValueError, match="vector_entry_point"):
         train.make_vec_env("Pendulum-v1", 2, 0, {}, "batched")
