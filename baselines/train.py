@@ -95,8 +95,9 @@ VEC_ENVS = ("batched", "subproc", "dummy")
 DEFAULT_VEC_ENV = {"ODV-ZPath-v0": "batched", "ODV-ZPathILC-v0": "batched"}
 """The fastest ``--vec-env`` per id, measured on the 2-core machine (the Speed guide, docs/speed.md): the per-period
 env gains ~5x from one jitted call for all sub-envs; the trial env's two passes run on both cores in one kernel
-call (SAC and PPO with 2 envs: 1.4-1.5x subproc's steps/s, 1.1-1.3x dummy's). Ids without a native vector env
-(the track env, say) step one after another ("dummy")."""
+call (SAC and PPO with 2 envs, steady rate: median 1.17x and 1.23x subproc's steps/s, never slower; it also
+starts faster, no worker processes to spawn). Ids without a native vector env (the track env, say) step one
+after another ("dummy")."""
 
 
 def _algo_kwargs(hyperparams: dict[str, Any]) -> tuple[str, dict[str, Any], dict[str, Any] | None]:
