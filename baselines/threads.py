@@ -38,7 +38,8 @@ def pinned_for_children(numba: bool = True) -> Iterator[None]:
     processes started in it; this process's environment as it was afterwards. Numba re-reads the
     environment at every compile and refuses a thread count other than its running pool's, so a
     process that keeps ``NUMBA_NUM_THREADS=1`` after starting its workers would fail at its next
-    compile."""
+    compile. The environment is the process's: keep the block to the processes' start (another
+    thread compiling or starting a process meanwhile would see the pinned values too)."""
     added = {name: value for name, value in thread_variables(numba).items() if name not in os.environ}
     os.environ.update(added)
     try:

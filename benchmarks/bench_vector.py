@@ -10,7 +10,8 @@ compare across runs; the script prints the load average too).
           worker process: the bookkeeping on both cores too); and
           N = 2 with the batch kernel's old form (each pass on views of the batch arrays, whose
           state rows share cache lines: false sharing), to show what its per-pass copies buy; and
-          N = 2 as SB3's ``SubprocVecEnv`` (``--vec-env subproc``, what training compares with).
+          N = 2 as SB3's ``SubprocVecEnv`` (``--vec-env subproc``, what training compares with) and
+          N = 2 batched on one numba thread (what the batched form costs a sub-env).
   ZPATH   ``ODV-ZPath-v0``: one single env against the batched env with N = 64 (every period of
           the 64 in one jitted call); goal >= 3x.
   TRAIN   SB3 SAC and PPO training steps/s on ``ODV-ZPathILC-v0`` with the shipped hyperparameters
@@ -20,11 +21,13 @@ compare across runs; the script prints the load average too).
           run: the steady one (first step to the end of learning: what a long run sees) and the
           whole run's (the run's own summary, which also counts the first reset -- in a fresh
           ``subproc`` worker that loads the compiled kernel -- and closing the envs: in short
-          runs a large share, which flatters the in-process kinds). And the share of the steady
-          time spent collecting rollouts: only that part can speed up, by at most the env-side
-          bound the ILC section measures (at N = 2 on C cores no env passes C x one env, and
-          ``subproc`` already gives the ratio shown), so the script prints the bound on batched
-          training against subproc that follows (Amdahl's law).
+          runs a large share, which flatters the in-process kinds; SAC's steady window starts past
+          its ``learning_starts`` warm-up of random actions). And the share of the steady time
+          spent collecting rollouts: only that part can speed up, by at most the env-side ceiling
+          the ILC section estimates (the batched env at N = 2 with its one-thread rate scaled
+          perfectly to all C cores, against ``subproc``), so the script prints the ceiling on
+          batched training against subproc that follows (Amdahl's law; an estimate: the env
+          meters step random actions).
 
   KERNEL  ``odv_env.simulate_batch`` (8 passes a call, with its packing and noise drawing) on 2
           numba threads against 1: how far the batched passes scale on this machine's two cores
@@ -182,9 +185,10 @@ def interleaved(meters: dict[str, Meter], seconds: float, rounds: int) -> dict[s
 
 
 class _Clock:
-    """An SB3 callback's clock: the time and step count at the first step and at the end of
-    learning, so that a run's steady rate leaves out what only its start and end cost (the first
-    reset, which loads the compiled kernel in every fresh subprocess worker, and closing the envs);
+    """An SB3 callback's clock: the time and step count at the first step (past ``learning_starts``,
+    SAC's warm-up of random actions without learning) and at the end of learning, so that a run's
+    steady rate leaves out what only its start and end cost (the warm-up, the first reset, which
+    loads the compiled kernel in every fresh subprocess worker, and closing the envs);
     and, in between, the time spent collecting rollouts (policy and environment steps; the rest is
     learning), SB3 calling ``_on_rollout_start``/``_on_rollout_end`` around every collection."""
 
@@ -201,8 +205,8 @@ class _Clock:
             def _on_rollout_start(self) -> None:
                 self._since = time.perf_counter()
 
-            def _on_step(self) -> bool:
-                if self.first is None:
+            def _on_step(self) -> bool:  # past SAC's warm-up of random actions (no learning yet)
+                if self.first is None and self.num_timesteps > getattr(self.model, "learning_starts", 0):
                     self.first = (time.perf_counter(), self.num_timesteps)
                     self._since = self.first[0]  # the collection time counts from here too
                 return True
@@ -221,7 +225,8 @@ class _Clock:
 def train_rate(algo: str, vec_env: str, steps: int) -> tuple[float, float, float]:
     """SB3 training steps/s on the shipped hyperparameters: the whole run's (the run's own summary:
     learning, the first reset and closing the envs), the steady one (first step to the end of
-    learning: what a long run sees), and the share of the steady time spent collecting rollouts."""
+    learning, past SAC's warm-up: what a long run sees), and the share of the steady time spent
+    collecting rollouts."""
     from baselines import train
 
     clock = _Clock.callback()
@@ -229,6 +234,8 @@ def train_rate(algo: str, vec_env: str, steps: int) -> tuple[float, float, float
         config = train.TrainConfig(algo=algo, total_timesteps=steps, seed=0, out=out, vec_env=vec_env,
                                    eval_freq=10**9, checkpoint_freq=10**9)
         whole = float(train.train(config, progress_bar=False, callbacks=[clock])["steps_per_s"])
+    if clock.first is None or clock.last is None:
+        raise RuntimeError(f"{algo}/{vec_env}: no step past learning_starts in {steps} steps: raise --train-steps")
     (t0, n0), (t1, n1) = clock.first, clock.last
     return whole, (n1 - n0) / (t1 - t0), clock.collecting / (t1 - t0)
 
@@ -255,7 +262,8 @@ def main(argv: list[str] | None = None) -> int:
             f"{kernel['threads_2']['steps_per_s']:.0f} passes/s = {kernel['threads_2']['x_single']:.2f} x")
         meters = {"single": Meter(ILC, None, 1.0), **{f"batched_{n}": Meter(ILC, n, 1.0) for n in (1, 2, 8, 32)},
                   **{f"workers2_{n}": Meter(ILC, n, 1.0, workers=2) for n in (2, 8, 32)},
-                  "oldkernel_2": OldKernelMeter(ILC, 2, 1.0), "subproc_2": SubprocMeter(ILC, 2, 1.0)}
+                  "oldkernel_2": OldKernelMeter(ILC, 2, 1.0), "subproc_2": SubprocMeter(ILC, 2, 1.0),
+                  "onethread_2": Meter(ILC, 2, 1.0, num_threads=1)}
         ilc = interleaved(meters, args.seconds / 3, rounds)
         for meter in meters.values():
             meter.env.close()  # the workers' processes
@@ -266,12 +274,13 @@ def main(argv: list[str] | None = None) -> int:
                 kind, n = name.split("_")
                 label = {"batched": "batched", "workers2": "batched on 2 workers",
                          "oldkernel": "batched, the kernel's old form (views)",
-                         "subproc": "SB3 SubprocVecEnv (train's --vec-env subproc)"}[kind]
+                         "subproc": "SB3 SubprocVecEnv (train's --vec-env subproc)",
+                         "onethread": "batched on one thread"}[kind]
                 say(f"ODV-ZPathILC-v0 {label} N={n}: {row['steps_per_s']:.1f} steps/s = {row['x_single']:.2f} x single")
-        sub = ilc["subproc_2"]["x_single"]
-        report["env_bound_x_subproc"] = report["cores"] / sub
-        say(f"so at N = 2 on {report['cores']} cores, where no env can pass {report['cores']} x one env, batched can be at "
-            f"most {report['env_bound_x_subproc']:.2f} x subproc (it is {ilc['batched_2']['x_single'] / sub:.2f} x)")
+        sub = ilc["subproc_2"]["x_single"]  # the batched env at N = 2 scaling perfectly from one thread to every core:
+        report["env_bound_x_subproc"] = report["cores"] * ilc["onethread_2"]["x_single"] / sub
+        say(f"so at N = 2 the batched env, if its one-thread rate scaled perfectly to {report['cores']} cores, would be "
+            f"{report['env_bound_x_subproc']:.2f} x subproc (it is {ilc['batched_2']['x_single'] / sub:.2f} x)")
         zpath = interleaved({"single": Meter(ZPATH, None, 0.2), "batched_64": Meter(ZPATH, 64, 0.2)}, args.seconds / 3,
                             rounds)
         report["zpath"] = zpath
@@ -300,10 +309,10 @@ def main(argv: list[str] | None = None) -> int:
             share = report["train"][algo]["collecting_share"]
             line = (f"{algo} share of the steady time collecting rollouts (policy and env steps; the rest is learning): "
                     + ", ".join(f"{kind} {share[kind]:.0%}" for kind in kinds))
-            if "ilc" in report:  # Amdahl: only the collecting share can speed up, by at most the env bound
+            if "ilc" in report:  # Amdahl: only the collecting share speeds up, by at most the env's ceiling
                 bound = 1 / ((1 - share["subproc"]) + share["subproc"] / report["env_bound_x_subproc"])
                 report["train"][algo]["bound_x_subproc"] = bound
-                line += f"; so batched training can be at most ~{bound:.2f} x subproc on this machine"
+                line += f"; so with that env, batched training would be ~{bound:.2f} x subproc (a ceiling estimate)"
             say(line)
     report["load_average_end"] = os.getloadavg()
     say(f"load average (1, 5, 15 min): start {report['load_average_start']}, end {report['load_average_end']}")

@@ -99,17 +99,27 @@ def test_unbatch_infos_follows_the_masks_and_nests():
 
 
 def test_subproc_workers_are_pinned_but_this_process_keeps_its_environment(monkeypatch):
-    """The workers start with one thread per pool; this process's environment is as it was (a
-    NUMBA_NUM_THREADS=1 left behind made numba refuse its next compile here)."""
+    """Processes started in the block get one thread per pool, the user's own settings kept; this
+    process's environment is as it was afterwards (a NUMBA_NUM_THREADS=1 left behind made numba
+    refuse its next compile here), also after ``make_vec_env(..., "subproc")``."""
     import os
+    import subprocess
+    import sys
 
     from baselines.threads import pinned_for_children, thread_variables
 
+    names = list(thread_variables())
+    for name in names:
+        monkeypatch.delenv(name, raising=False)
     monkeypatch.setenv("OPENBLAS_NUM_THREADS", "3")  # the user's own setting stays, inside and after
     before = dict(os.environ)
+    show = "import os, sys; print(' '.join(os.environ.get(n, '-') for n in sys.argv[1:]))"
     with pinned_for_children():
-        assert os.environ["OPENBLAS_NUM_THREADS"] == "3"
-        assert all(os.environ[name] == "1" for name in thread_variables() if name != "OPENBLAS_NUM_THREADS")
+        child = subprocess.run([sys.executable, "-c", show, *names], capture_output=True, text=True, check=True)
+    assert child.stdout.split() == ["3" if name == "OPENBLAS_NUM_THREADS" else "1" for name in names]
+    assert dict(os.environ) == before
+    with pytest.raises(KeyError), pinned_for_children():  # restored when the block raises too
+        raise KeyError("x")
     assert dict(os.environ) == before
     venv = train.make_vec_env("Pendulum-v1", 2, 0, {}, "subproc")
     try:
