@@ -95,8 +95,8 @@ VEC_ENVS = ("batched", "subproc", "dummy")
 DEFAULT_VEC_ENV = {"ODV-ZPath-v0": "batched", "ODV-ZPathILC-v0": "batched"}
 """The fastest ``--vec-env`` per id, measured on the 2-core machine (the Speed guide, docs/speed.md): the per-period
 env gains ~5x from one jitted call for all sub-envs; the trial env's two passes run on both cores in one kernel
-call (SAC and PPO with 2 envs, steady rate: about as fast as subproc or faster, 0.99x at worst; it also
-starts faster, no worker processes to spawn). Ids without a native vector env (the track env, say) step one
+call (SAC and PPO with 2 envs, steady rate: median 1.18x and 1.22x subproc's steps/s; it also starts
+faster, no worker processes to spawn). Ids without a native vector env (the track env, say) step one
 after another ("dummy")."""
 
 

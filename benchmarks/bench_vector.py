@@ -23,11 +23,10 @@ compare across runs; the script prints the load average too).
           ``subproc`` worker that loads the compiled kernel -- and closing the envs: in short
           runs a large share, which flatters the in-process kinds; SAC's steady window starts past
           its ``learning_starts`` warm-up of random actions). And the share of the steady time
-          spent collecting rollouts: only that part can speed up, by at most the env-side ceiling
-          the ILC section estimates (the batched env at N = 2 with its one-thread rate scaled
-          perfectly to all C cores, against ``subproc``), so the script prints the ceiling on
-          batched training against subproc that follows (Amdahl's law; an estimate: the env
-          meters step random actions).
+          spent collecting rollouts: only that part speeds up with the env, so the script prints
+          how much faster than subproc's the env side would have to run for training to reach the
+          goal's 1.5 x (Amdahl's law, ``needed_speedup``), next to the ratio the ILC section
+          measured for the batched env at N = 2 (random actions there, so a guide).
 
   KERNEL  ``odv_env.simulate_batch`` (8 passes a call, with its packing and noise drawing) on 2
           numba threads against 1: how far the batched passes scale on this machine's two cores
@@ -51,6 +50,7 @@ pin_threads(numba=False)  # before numpy loads: BLAS threads would only contend 
 import argparse  # noqa: E402
 import os  # noqa: E402
 import json  # noqa: E402
+import math  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
@@ -119,8 +119,7 @@ class OldKernelMeter(Meter):
 class SubprocMeter(Meter):
     """Steps/s of the ``--vec-env subproc`` env training uses (SB3's ``SubprocVecEnv``, one spawned
     worker per sub-env, ``baselines.train.make_vec_env``) with N = n: the env side of the training
-    comparison. Two workers on two cores can give at most 2x one env, so its ratio to the single env
-    bounds what any env on this machine could gain over it."""
+    comparison: how much of the machine's cores two processes already use."""
 
     def __init__(self, env_id: str, n: int, scale: float) -> None:
         from baselines.train import make_vec_env
@@ -222,6 +221,18 @@ class _Clock:
         return Clock()
 
 
+GOAL_X_SUBPROC = 1.5
+"""Issue 11's goal for SAC and PPO training: ``--vec-env batched`` at this many times subproc's steps/s."""
+
+
+def needed_speedup(share: float, target: float) -> float:
+    """Amdahl's law backwards: how much faster the part of a run that takes ``share`` of its time
+    must become for the whole to run ``target`` times as fast (inf where even a part taking no time
+    would not do: ``1 - share`` alone is more than ``1 / target``)."""
+    rest = 1.0 / target - (1.0 - share)
+    return share / rest if rest > 0 else math.inf
+
+
 def train_rate(algo: str, vec_env: str, steps: int) -> tuple[float, float, float]:
     """SB3 training steps/s on the shipped hyperparameters: the whole run's (the run's own summary:
     learning, the first reset and closing the envs), the steady one (first step to the end of
@@ -277,10 +288,9 @@ def main(argv: list[str] | None = None) -> int:
                          "subproc": "SB3 SubprocVecEnv (train's --vec-env subproc)",
                          "onethread": "batched on one thread"}[kind]
                 say(f"ODV-ZPathILC-v0 {label} N={n}: {row['steps_per_s']:.1f} steps/s = {row['x_single']:.2f} x single")
-        sub = ilc["subproc_2"]["x_single"]  # the batched env at N = 2 scaling perfectly from one thread to every core:
-        report["env_bound_x_subproc"] = report["cores"] * ilc["onethread_2"]["x_single"] / sub
-        say(f"so at N = 2 the batched env, if its one-thread rate scaled perfectly to {report['cores']} cores, would be "
-            f"{report['env_bound_x_subproc']:.2f} x subproc (it is {ilc['batched_2']['x_single'] / sub:.2f} x)")
+        report["env_x_subproc"] = ilc["batched_2"]["x_single"] / ilc["subproc_2"]["x_single"]
+        say(f"so at N = 2 the batched env runs {report['env_x_subproc']:.2f} x subproc's env, and "
+            f"{ilc['batched_2']['x_single'] / ilc['onethread_2']['x_single']:.2f} x itself on one thread")
         zpath = interleaved({"single": Meter(ZPATH, None, 0.2), "batched_64": Meter(ZPATH, 64, 0.2)}, args.seconds / 3,
                             rounds)
         report["zpath"] = zpath
@@ -297,7 +307,7 @@ def main(argv: list[str] | None = None) -> int:
                     for part, value in zip(("whole", "steady", "collecting"), train_rate(algo, kind, args.train_steps)):
                         runs[part][kind].append(value)
             report["train"][algo] = {"collecting_share": {kind: float(np.median(v)) for kind, v in runs["collecting"].items()}}
-            for part, label in (("steady", "steady (first step to end of learning)"),
+            for part, label in (("steady", "steady (first step past any warm-up to the end of learning)"),
                                 ("whole", "whole run (with the first reset and closing the envs)")):
                 rates = {kind: float(np.median(v)) for kind, v in runs[part].items()}
                 ratios = {f"batched_x_{kind}": float(np.median(np.divide(runs[part]["batched"], runs[part][kind])))
@@ -309,10 +319,12 @@ def main(argv: list[str] | None = None) -> int:
             share = report["train"][algo]["collecting_share"]
             line = (f"{algo} share of the steady time collecting rollouts (policy and env steps; the rest is learning): "
                     + ", ".join(f"{kind} {share[kind]:.0%}" for kind in kinds))
-            if "ilc" in report:  # Amdahl: only the collecting share speeds up, by at most the env's ceiling
-                bound = 1 / ((1 - share["subproc"]) + share["subproc"] / report["env_bound_x_subproc"])
-                report["train"][algo]["bound_x_subproc"] = bound
-                line += f"; so with that env, batched training would be ~{bound:.2f} x subproc (a ceiling estimate)"
+            needed = needed_speedup(share["subproc"], GOAL_X_SUBPROC)
+            report["train"][algo]["env_needed_x_subproc"] = needed
+            line += (f"; so {GOAL_X_SUBPROC} x subproc's training rate needs the env side "
+                     + (f"{needed:.2f} x subproc's" if math.isfinite(needed) else "to take no time at all"))
+            if "ilc" in report:
+                line += f" (measured above: {report['env_x_subproc']:.2f} x)"
             say(line)
     report["load_average_end"] = os.getloadavg()
     say(f"load average (1, 5, 15 min): start {report['load_average_start']}, end {report['load_average_end']}")

@@ -130,7 +130,7 @@ def test_a_resumed_sac_run_continues_with_its_replay_buffer_and_optimiser_state(
     model = SAC(policy, policy_io.wrap_with_normalizer(venv, state["normalizer"]), seed=0, **kwargs)
     training_state.restore_training_state(model, state)
     assert model.num_timesteps == 48 and model.replay_buffer.pos == 48
-    assert float(model.log_ent_coef) == float(state["extra"]["variables"]["log_ent_coef"])
+    assert float(model.log_ent_coef.detach()) == float(state["extra"]["variables"]["log_ent_coef"])
     assert model.actor.optimizer.state_dict()["state"], "the optimiser's moments came back"
     for name, tensor in model.policy.state_dict().items():
         assert torch.equal(tensor, state["policy"][name]), name
