@@ -127,18 +127,8 @@ class SubprocMeter(Meter):
         self.n = n
         self.env = make_vec_env(env_id, n, 0, {}, "subproc")
         self.pool = _actions(self.env.action_space, np.random.default_rng(0), scale, (16, n))
-        self.env.reset()
+        self.env.reset()  # SB3 vector envs reset finished sub-envs themselves: Meter's window just steps
         self.steps = 0
-
-    def window(self, seconds: float) -> float:
-        env, pool, start, steps = self.env, self.pool, time.perf_counter(), 0
-        while True:
-            env.step(pool[self.steps % 16])  # SB3 vector envs reset finished sub-envs themselves
-            self.steps += 1
-            steps += 1
-            if steps % 4 == 0 and time.perf_counter() - start >= seconds:
-                break
-        return steps * self.n / (time.perf_counter() - start)
 
 
 class KernelMeter:
@@ -183,42 +173,40 @@ def interleaved(meters: dict[str, Meter], seconds: float, rounds: int) -> dict[s
                    "x_single": float(np.median(np.divide(v, rates["single"])))} for name, v in rates.items()}
 
 
-class _Clock:
-    """An SB3 callback's clock: the time and step count at the first step (past ``learning_starts``,
-    SAC's warm-up of random actions without learning) and at the end of learning, so that a run's
-    steady rate leaves out what only its start and end cost (the warm-up, the first reset, which
-    loads the compiled kernel in every fresh subprocess worker, and closing the envs);
-    and, in between, the time spent collecting rollouts (policy and environment steps; the rest is
-    learning), SB3 calling ``_on_rollout_start``/``_on_rollout_end`` around every collection."""
+def _clock():
+    """An SB3 callback that clocks a run: the time and step count at the first step (past
+    ``learning_starts``, SAC's warm-up of random actions without learning) and at the end of
+    learning, so that a run's steady rate leaves out what only its start and end cost (the warm-up,
+    the first reset, which loads the compiled kernel in every fresh subprocess worker, and closing
+    the envs); and, in between, the time spent collecting rollouts (policy and environment steps;
+    the rest is learning), SB3 calling ``_on_rollout_start``/``_on_rollout_end`` around every
+    collection. (Defined here, not at the top: SB3 loads torch, which the env figures do without.)"""
+    from stable_baselines3.common.callbacks import BaseCallback
 
-    @staticmethod
-    def callback():
-        from stable_baselines3.common.callbacks import BaseCallback
+    class Clock(BaseCallback):
+        first: tuple[float, int] | None = None
+        last: tuple[float, int] | None = None
+        collecting = 0.0
+        _since: float | None = None
 
-        class Clock(BaseCallback):
-            first: tuple[float, int] | None = None
-            last: tuple[float, int] | None = None
-            collecting = 0.0
-            _since: float | None = None
+        def _on_rollout_start(self) -> None:
+            self._since = time.perf_counter()
 
-            def _on_rollout_start(self) -> None:
-                self._since = time.perf_counter()
+        def _on_step(self) -> bool:  # past SAC's warm-up of random actions (no learning yet)
+            if self.first is None and self.num_timesteps > getattr(self.model, "learning_starts", 0):
+                self.first = (time.perf_counter(), self.num_timesteps)
+                self._since = self.first[0]  # the collection time counts from here too
+            return True
 
-            def _on_step(self) -> bool:  # past SAC's warm-up of random actions (no learning yet)
-                if self.first is None and self.num_timesteps > getattr(self.model, "learning_starts", 0):
-                    self.first = (time.perf_counter(), self.num_timesteps)
-                    self._since = self.first[0]  # the collection time counts from here too
-                return True
+        def _on_rollout_end(self) -> None:
+            if self.first is not None and self._since is not None:
+                self.collecting += time.perf_counter() - self._since
+            self._since = None
 
-            def _on_rollout_end(self) -> None:
-                if self.first is not None and self._since is not None:
-                    self.collecting += time.perf_counter() - self._since
-                self._since = None
+        def _on_training_end(self) -> None:
+            self.last = (time.perf_counter(), self.num_timesteps)
 
-            def _on_training_end(self) -> None:
-                self.last = (time.perf_counter(), self.num_timesteps)
-
-        return Clock()
+    return Clock()
 
 
 GOAL_X_SUBPROC = 1.5
@@ -240,7 +228,7 @@ def train_rate(algo: str, vec_env: str, steps: int) -> tuple[float, float, float
     collecting rollouts."""
     from baselines import train
 
-    clock = _Clock.callback()
+    clock = _clock()
     with tempfile.TemporaryDirectory() as out:
         config = train.TrainConfig(algo=algo, total_timesteps=steps, seed=0, out=out, vec_env=vec_env,
                                    eval_freq=10**9, checkpoint_freq=10**9)
