@@ -67,8 +67,8 @@ class ZPathILCVectorEnv(SyncVectorEnv):
         """``first_index``: sub-environment 0's number in error messages (a shard of
         ``odv_env.envs.sharded.ShardedILCVectorEnv`` names its sub-environments as the whole does)."""
         super().__init__(env_fns, copy=True, autoreset_mode=AutoresetMode.NEXT_STEP)
-        if num_threads is not None and not (isinstance(num_threads, (int, np.integer)) and num_threads >= 1):
-            raise ValueError(f"num_threads must be an int >= 1 or None (all of numba's), got {num_threads!r}")
+        if num_threads is not None:
+            num_threads = _check_count(num_threads, "num_threads (None: all of numba's)")
         for env in self.envs:
             if not hasattr(env, "_reset_prepare"):
                 raise TypeError(f"ZPathILCVectorEnv needs unwrapped ZPathILCEnv sub-environments, got {env!r}")

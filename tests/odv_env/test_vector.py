@@ -71,6 +71,9 @@ def test_make_vec_gives_the_native_vector_envs_with_next_step_autoreset():
         envs.close()
     with pytest.raises(ValueError, match="num_envs"):
         gym.make_vec(ZPATH, num_envs=0, vectorization_mode="vector_entry_point")
+    for bad in (0, True, 1.5):  # num_threads: a count, or None for all of numba's
+        with pytest.raises(ValueError, match=r"num_threads \(None: all of numba's\) must be an int >= 1"):
+            gym.make_vec(ILC, num_envs=2, vectorization_mode="vector_entry_point", num_threads=bad)
 
 
 @pytest.mark.parametrize("form", ["serial", "parallel", "fastest"])
