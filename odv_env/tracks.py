@@ -30,11 +30,18 @@ keeps one scale whatever the track) and
   ``DIVERGED_RATIO`` from a divergent pass on, the step reward is ρ_{i-1} - ρ_i, so the undiscounted
   return is 1 - ρ_K: exactly one minus the benchmark's final-σ score. Train with discount 1.
 
-``gymnasium.make("odv_env.tracks:ODV-ZPathILCTrack-v0", **kwargs)`` works in a fresh process.
+The step and reset infos are the inner env's plus ``track_iterations`` (K), ``shift`` (the event's
+fields, only in an episode that has one) and, after a step, ``rho``.
+
+``gymnasium.make("odv_env.tracks:ODV-ZPathILCTrack-v0", **kwargs)`` works in a fresh process, and
+``gymnasium.make_vec(..., num_envs=N, vectorization_mode="vector_entry_point")`` gives the native
+vector env (:func:`make_track_vector`: the passes of all N in one batched kernel call, as for
+``ODV-ZPathILC-v0``), sub-environment i equal to the single env seeded s + i.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -74,12 +81,15 @@ TRACKS: dict[str, Track] = {
 }
 
 
-class TrackEnv(gym.Wrapper):
+class TrackEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """A track episode on ``ODV-ZPathILC-v0`` (see the module docstring)."""
 
     def __init__(self, env: gym.Env, iterations: int | None = None, horizon: tuple[int, int] | None = None,
                  shift: ShiftEvent | None = None, shift_probability: float = 0.0, shift_magnitudes: str = "in",
                  centre: tuple[float, float] | None = None) -> None:
+        gym.utils.RecordConstructorArgs.__init__(  # so that gym.make(env.spec) makes it again
+            self, iterations=iterations, horizon=horizon, shift=shift, shift_probability=shift_probability,
+            shift_magnitudes=shift_magnitudes, centre=centre)
         super().__init__(env)
         base = self.env.unwrapped
         self.centre = None if centre is None else tuple(float(v) for v in centre)
@@ -107,10 +117,26 @@ class TrackEnv(gym.Wrapper):
     def _extend(self, obs: np.ndarray) -> np.ndarray:
         return np.concatenate([obs, [self.k, self.k - self._i]]).astype(np.float32)
 
+    # reset and step are the inner env's with what the track adds before (`_reseed`, `_centred`,
+    # `_apply_shift`) and after (`_begin`, `_end`) them. The same pieces serve the split reset and
+    # step below, which a batched environment (`make_track_vector`) calls around one kernel call
+    # for all its sub-environments' passes: the same functions, so the same numbers.
+
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
+        self._reseed(seed)
+        return self._begin(*self.env.reset(seed=seed, options=options))
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        self._apply_shift()
+        obs, _, terminated, _, info = self.env.step(self._centred(action))
+        return self._end(obs, terminated, info)
+
+    def _reseed(self, seed: int | None) -> None:
         if seed is not None:
             self._rng = np.random.default_rng([int(seed), 0x7AC])
-        obs, info = self.env.reset(seed=seed, options=options)
+
+    def _begin(self, obs: np.ndarray, info: dict[str, Any]) -> tuple[np.ndarray, dict]:
+        """The inner reset gave (obs, info): draw the episode's K and shift event."""
         lo, hi = self.horizon
         self.k = lo if lo == hi else int(self._rng.integers(lo, hi + 1))
         self.shift = self.fixed_shift
@@ -118,22 +144,32 @@ class TrackEnv(gym.Wrapper):
             self.shift = shift_event(self._rng, self.k, self.shift_magnitudes)
         self._i, self._rho = 0, 1.0
         self._sigma0 = np.asarray(list(info["sigma"].values()), dtype=float)
-        return self._extend(obs), {**info, "track_iterations": self.k, "shift": self._shift_info()}
+        return self._extend(obs), {**info, **self._track_info()}
 
-    def _shift_info(self) -> dict[str, Any] | None:
-        return None if self.shift is None else self.shift.as_dict()
+    def _track_info(self) -> dict[str, Any]:
+        """The track's info entries: K, and the shift event only in an episode that has one (a key
+        present in some sub-environments' infos and not others is Gymnasium's vector convention;
+        None in some and a dict in others is not)."""
+        return {"track_iterations": self.k, **({} if self.shift is None else {"shift": self.shift.as_dict()})}
 
-    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+    def _apply_shift(self) -> None:
+        """Before the shift event's pass: the running trial gets the changed vehicle."""
         if self.shift is not None and self._i + 1 == self.shift.at_pass:
             base = self.env.unwrapped
             trial = getattr(base, "_trial", None)
             if trial is None or not hasattr(trial, "config"):
                 raise RuntimeError("the shift track needs ODV-ZPathILC-v0's running trial (env.unwrapped._trial)")
             trial.config = apply_shift(base.scenario.config, self.shift)
-        if self._c is not None:
-            a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
-            action = np.where(a >= 0, self._c + a * (1.0 - self._c), self._c + a * (1.0 + self._c)).astype(np.float32)
-        obs, _, terminated, _, info = self.env.step(action)
+
+    def _centred(self, action: Any) -> Any:
+        """The inner env's action for a track action (the centred map, when there is one)."""
+        if self._c is None:
+            return action
+        a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+        return np.where(a >= 0, self._c + a * (1.0 - self._c), self._c + a * (1.0 + self._c)).astype(np.float32)
+
+    def _end(self, obs: np.ndarray, terminated: bool, info: dict[str, Any]) -> tuple[np.ndarray, float, bool, bool, dict]:
+        """The inner step gave (obs, terminated, info): the track's reward, budget and observation."""
         self._i += 1
         if terminated:
             rho = DIVERGED_RATIO
@@ -142,8 +178,47 @@ class TrackEnv(gym.Wrapper):
             rho = float(np.mean(sigma / self._sigma0))
         reward, self._rho = self._rho - rho, rho
         truncated = not terminated and self._i >= self.k
-        return self._extend(obs), float(reward), bool(terminated), truncated, {
-            **info, "track_iterations": self.k, "shift": self._shift_info(), "rho": rho}
+        return self._extend(obs), float(reward), bool(terminated), truncated, {**info, **self._track_info(), "rho": rho}
+
+    # the split reset and step of ``ZPathILCEnv`` (see there), for ``ZPathILCVectorEnv``
+
+    def _reset_prepare(self, seed: int | None, options: dict[str, Any] | None) -> np.ndarray:
+        self._reseed(seed)
+        return self.env.unwrapped._reset_prepare(seed, options)
+
+    def _reset_finish(self, u_ff: np.ndarray, outputs: tuple[np.ndarray, ...],
+                      features: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
+        return self._begin(*self.env.unwrapped._reset_finish(u_ff, outputs, features))
+
+    def _check_action(self, action: Any) -> np.ndarray:
+        return self.env.unwrapped._check_action(self._centred(action))
+
+    def _step_settings(self, action: Any) -> Any:
+        return self.env.unwrapped._step_settings(self._centred(action))
+
+    def _step_feedforward(self, settings: Any, u_ff: np.ndarray | None = None) -> np.ndarray | None:
+        self._apply_shift()  # every action of the batch is checked by now, and the pass is next
+        return self.env.unwrapped._step_feedforward(settings, u_ff)
+
+    def _step_finish(self, settings: Any, u_ff: np.ndarray | None, outputs: tuple[np.ndarray, ...] | None,
+                     features: np.ndarray | None = None) -> tuple[np.ndarray, float, bool, bool, dict]:
+        obs, _, terminated, _, info = self.env.unwrapped._step_finish(settings, u_ff, outputs, features)
+        return self._end(obs, terminated, info)
+
+
+def _inner_kwargs(env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    if "iterations" in env_kwargs:
+        raise ValueError("the inner env's iterations are K_MAX; give the track's K as iterations=")
+    return {"iterations": K_MAX, **env_kwargs}
+
+
+def _track_env(inner: gym.Env, iterations: int | None, horizon: tuple[int, int] | None,
+               shift: ShiftEvent | dict | None, shift_probability: float, shift_magnitudes: str,
+               centre: tuple[float, float] | None) -> TrackEnv:
+    if isinstance(shift, dict):
+        shift = ShiftEvent(**shift)
+    return TrackEnv(inner, iterations, None if horizon is None else tuple(horizon), shift, shift_probability,
+                    shift_magnitudes, None if centre is None else tuple(centre))
 
 
 def make_track_env(iterations: int | None = None, horizon: tuple[int, int] | None = None,
@@ -151,13 +226,31 @@ def make_track_env(iterations: int | None = None, horizon: tuple[int, int] | Non
                    shift_magnitudes: str = "in", centre: tuple[float, float] | None = None, **env_kwargs: Any
                    ) -> TrackEnv:
     """``ODV-ZPathILC-v0`` (``env_kwargs``, iterations K_MAX) in a :class:`TrackEnv`."""
-    if isinstance(shift, dict):
-        shift = ShiftEvent(**shift)
-    if "iterations" in env_kwargs:
-        raise ValueError("the inner env's iterations are K_MAX; give the track's K as iterations=")
-    inner = gym.make("ODV-ZPathILC-v0", iterations=K_MAX, **env_kwargs)
-    return TrackEnv(inner, iterations, None if horizon is None else tuple(horizon), shift, shift_probability,
-                    shift_magnitudes, None if centre is None else tuple(centre))
+    return _track_env(gym.make("ODV-ZPathILC-v0", **_inner_kwargs(env_kwargs)), iterations, horizon, shift,
+                      shift_probability, shift_magnitudes, centre)
+
+
+def _bare_track_env(track: dict[str, Any], inner: dict[str, Any]) -> TrackEnv:
+    from .envs.zpath_ilc import ZPathILCEnv
+
+    return _track_env(ZPathILCEnv(**inner), **track)
+
+
+def make_track_vector(num_envs: int = 1, num_threads: int | None = None, workers: int = 1,
+                      iterations: int | None = None, horizon: tuple[int, int] | None = None,
+                      shift: ShiftEvent | dict | None = None, shift_probability: float = 0.0,
+                      shift_magnitudes: str = "in", centre: tuple[float, float] | None = None,
+                      **env_kwargs: Any) -> gym.vector.VectorEnv:
+    """The ``vector_entry_point`` of ``ODV-ZPathILCTrack-v0``: N track envs whose passes run in one
+    batched kernel call, as ``ODV-ZPathILC-v0``'s (``num_threads``, ``workers`` as there); each
+    sub-environment is a :class:`TrackEnv` over a bare ``ZPathILCEnv`` and gives what
+    ``gymnasium.make(TRACK_ENV_ID)`` gives with the same seed."""
+    from .envs.vector import ilc_vector_env
+
+    track = dict(iterations=iterations, horizon=horizon, shift=shift, shift_probability=shift_probability,
+                 shift_magnitudes=shift_magnitudes, centre=centre)
+    return ilc_vector_env(functools.partial(_bare_track_env, track, _inner_kwargs(env_kwargs)), num_envs,
+                          num_threads, workers)
 
 
 def final_ratio(rho_curve: np.ndarray) -> float:
@@ -167,4 +260,5 @@ def final_ratio(rho_curve: np.ndarray) -> float:
 
 
 if TRACK_ENV_ID not in registry:
-    register(id=TRACK_ENV_ID, entry_point="odv_env.tracks:make_track_env")
+    register(id=TRACK_ENV_ID, entry_point="odv_env.tracks:make_track_env",
+             vector_entry_point="odv_env.tracks:make_track_vector")

@@ -51,8 +51,9 @@ class ShardedILCVectorEnv(VectorEnv):
     processes (see the module docstring)."""
 
     unwrapped_sub_envs = True
-    """Its sub-environments are bare ``ZPathILCEnv`` (``ZPathILCVectorEnv`` takes no wrapped ones):
-    what ``baselines.vec_env.GymnasiumVecEnv.env_is_wrapped`` answers without reaching them."""
+    """Whether its sub-environments are bare ``ZPathILCEnv`` (False: ``TrackEnv`` over one, the only
+    wrapper ``ZPathILCVectorEnv`` takes): what ``baselines.vec_env.GymnasiumVecEnv.env_is_wrapped``
+    answers without reaching them, when it is True."""
 
     def __init__(self, env_fns: Sequence[Callable[[], Any]], workers: int = 2, num_threads: int = 1,
                  context: str | None = None) -> None:
@@ -88,6 +89,7 @@ class ShardedILCVectorEnv(VectorEnv):
                 self._processes.append(process)
             start, stop = self._shards[0]  # made while the workers build theirs (they start at once)
             self._local = ZPathILCVectorEnv(env_fns[start:stop], num_threads=self.num_threads, first_index=start)
+            self.unwrapped_sub_envs = self._local.envs[0] is self._local.envs[0].unwrapped
             shapes = self._gather("describe")
             for (start, _), shape in zip(self._shards[1:], shapes[1:]):  # SyncVectorEnv's check, across shards
                 for name, mine, first in zip(("observation", "action"), shape["spaces"], shapes[0]["spaces"]):

@@ -56,7 +56,7 @@ from .trial_to_trial import spectral_features
 from .vector_args import _action_rows, _check_count, _reset_mask, _seeds
 from .zpath import _period
 
-__all__ = ["ZPathILCVectorEnv", "ZPathVectorEnv", "make_zpath_ilc_vector", "make_zpath_vector"]
+__all__ = ["ZPathILCVectorEnv", "ZPathVectorEnv", "ilc_vector_env", "make_zpath_ilc_vector", "make_zpath_vector"]
 
 
 class ZPathILCVectorEnv(SyncVectorEnv):
@@ -71,7 +71,11 @@ class ZPathILCVectorEnv(SyncVectorEnv):
             num_threads = _check_count(num_threads, "num_threads (None: all of numba's)")
         for env in self.envs:
             if not hasattr(env, "_reset_prepare"):
-                raise TypeError(f"ZPathILCVectorEnv needs unwrapped ZPathILCEnv sub-environments, got {env!r}")
+                raise TypeError(f"ZPathILCVectorEnv needs bare ZPathILCEnv sub-environments (or TrackEnv over "
+                                f"one), got {env!r}")
+        # a sub-environment's split reset and step are its own (a TrackEnv adds to them); the trial,
+        # the learning step and the ILC memory are its ZPathILCEnv's
+        self._bases = [env.unwrapped for env in self.envs]
         self.num_threads = int(num_threads or numba.config.NUMBA_NUM_THREADS)  # at most numba's, when used
         self.first_index = int(first_index)
 
@@ -82,11 +86,11 @@ class ZPathILCVectorEnv(SyncVectorEnv):
         threads = numba.get_num_threads()
         numba.set_num_threads(max(1, min(self.num_threads, len(runs), numba.config.NUMBA_NUM_THREADS)))
         try:
-            outputs = run_trials([self.envs[i]._trial for i, _ in runs], [u for _, u in runs])
+            outputs = run_trials([self._bases[i]._trial for i, _ in runs], [u for _, u in runs])
         finally:
             numba.set_num_threads(threads)
-        return outputs, _features([u for _, u in runs], [out[1] for out in outputs], self.envs[0].dt,
-                                  self.envs[0].high_frequency_hz)
+        return outputs, _features([u for _, u in runs], [out[1] for out in outputs], self._bases[0].dt,
+                                  self._bases[0].high_frequency_hz)
 
     def reset(self, *, seed: int | Sequence[int | None] | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
@@ -140,9 +144,9 @@ class ZPathILCVectorEnv(SyncVectorEnv):
         """The step with the checked ``settings`` (the autoresetting sub-environments reset); every
         sub-environment's info."""
         autoreset = self._autoreset_envs.copy()
-        envs = self.envs
-        live = [i for i in settings if not envs[i].history.diverged]
-        updates = ilc.next_feedforwards([envs[i]._learner for i in live], [envs[i].history for i in live],
+        envs, bases = self.envs, self._bases
+        live = [i for i in settings if not bases[i].history.diverged]
+        updates = ilc.next_feedforwards([bases[i]._learner for i in live], [bases[i].history for i in live],
                                         [settings[i] for i in live])
         u_ff: dict[int, np.ndarray | None] = {i: None for i in settings}
         for i, u in zip(live, updates):
@@ -394,24 +398,17 @@ class ZPathVectorEnv(SyncVectorEnv):
         return super().get_attr(name)
 
 
-def _env_fns(cls_path: str, num_envs: int, kwargs: dict[str, Any]) -> list[Callable[[], Any]]:
-    module, name = cls_path.rsplit(":", 1)
-    import importlib
-
-    cls = getattr(importlib.import_module(module), name)
-    return [functools.partial(cls, **kwargs) for _ in range(_check_count(num_envs, "num_envs"))]
-
-
-def make_zpath_ilc_vector(num_envs: int = 1, num_threads: int | None = None, workers: int = 1,
-                          **kwargs: Any) -> VectorEnv:
-    """The ``vector_entry_point`` of ``ODV-ZPathILC-v0``: kwargs as ``gymnasium.make`` takes them.
+def ilc_vector_env(env_fn: Callable[[], Any], num_envs: int = 1, num_threads: int | None = None,
+                   workers: int = 1) -> VectorEnv:
+    """``num_envs`` sub-environments made by ``env_fn`` (a bare ``ZPathILCEnv``, or a ``TrackEnv``
+    over one), their passes batched.
 
     ``workers=1`` (default): one process, the passes in one kernel call on ``num_threads`` of
     numba's threads (``ZPathILCVectorEnv``); ``workers=W > 1``: W shards of one thread each
     (``num_threads`` per shard, default 1), the first in this process and the others in W - 1
     worker processes, so the bookkeeping runs on every core too
     (``odv_env.envs.sharded.ShardedILCVectorEnv``)."""
-    fns = _env_fns("odv_env.envs.zpath_ilc:ZPathILCEnv", num_envs, kwargs)
+    fns = [env_fn] * _check_count(num_envs, "num_envs")
     if _check_count(workers, "workers") == 1:
         return ZPathILCVectorEnv(fns, num_threads)
     from .sharded import ShardedILCVectorEnv  # imports this module
@@ -419,6 +416,17 @@ def make_zpath_ilc_vector(num_envs: int = 1, num_threads: int | None = None, wor
     return ShardedILCVectorEnv(fns, workers=workers, num_threads=1 if num_threads is None else num_threads)
 
 
+def make_zpath_ilc_vector(num_envs: int = 1, num_threads: int | None = None, workers: int = 1,
+                          **kwargs: Any) -> VectorEnv:
+    """The ``vector_entry_point`` of ``ODV-ZPathILC-v0``: kwargs as ``gymnasium.make`` takes them;
+    ``num_threads`` and ``workers`` as :func:`ilc_vector_env` takes them."""
+    from .zpath_ilc import ZPathILCEnv
+
+    return ilc_vector_env(functools.partial(ZPathILCEnv, **kwargs), num_envs, num_threads, workers)
+
+
 def make_zpath_vector(num_envs: int = 1, **kwargs: Any) -> ZPathVectorEnv:
     """The ``vector_entry_point`` of ``ODV-ZPath-v0``: kwargs as ``gymnasium.make`` takes them."""
-    return ZPathVectorEnv(_env_fns("odv_env.envs.zpath:ZPathEnv", num_envs, kwargs))
+    from .zpath import ZPathEnv
+
+    return ZPathVectorEnv([functools.partial(ZPathEnv, **kwargs)] * _check_count(num_envs, "num_envs"))

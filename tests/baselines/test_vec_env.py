@@ -71,6 +71,18 @@ def test_batched_ilc_equals_dummy_with_time_limit_truncation():
     dummy.close()
 
 
+def test_batched_track_env_equals_dummy_through_shifts_and_budgets():
+    from odv_env.tracks import TRACK_ENV_ID
+
+    kwargs = {"split": "train", "horizon": [2, 3], "shift_probability": 1.0, "centre": [0.53, 0.15],
+              "gamma_range": [0.0, 1.4], "t_l_range": [0.1, 1.0]}
+    batched, dummy = _both(TRACK_ENV_ID, 2, 5, kwargs)
+    dones, truncations = _compare(batched, dummy, 7, 1.0)
+    assert dones >= 4 and truncations >= 1  # the track's K ends episodes (truncated unless they diverge)
+    batched.close()
+    dummy.close()
+
+
 def test_adapter_attributes_methods_seed_and_rendering():
     venv = GymnasiumVecEnv(gym.make_vec(ZPATH, num_envs=2, vectorization_mode="vector_entry_point", script=SHORT,
                                         render_mode="rgb_array"))

@@ -44,6 +44,23 @@ def test_check_env_passes_with_warnings_as_errors(env_id, kwargs):
         env.close()
 
 
+@pytest.mark.parametrize("kwargs", [{"iterations": 3}, {"horizon": (2, 5), "shift_probability": 1.0,
+                                                        "centre": (0.53, 0.15), "split": "train"}])
+def test_check_env_passes_on_the_track_env_with_warnings_as_errors(kwargs):
+    from odv_env.tracks import TRACK_ENV_ID, TrackEnv, make_track_env
+
+    assert TRACK_ENV_ID in gym.registry and gym.spec(TRACK_ENV_ID).vector_entry_point
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        # the track env is a wrapper by design (over ODV-ZPathILC-v0): the checker's advice to check
+        # the unwrapped env instead is the one warning that does not apply
+        warnings.filterwarnings("ignore", message=".*different from the unwrapped version")
+        env = make_track_env(**kwargs)
+        assert isinstance(env, TrackEnv)
+        check_env(env)
+        env.close()
+
+
 def test_every_registered_id_is_covered_and_makes_through_the_module_prefix():
     assert set(ENV_IDS) == {ZPATH, ILC} and all(i in gym.registry for i in ENV_IDS)
     assert type(gym.make(ZPATH).unwrapped) is odv_env.ZPathEnv

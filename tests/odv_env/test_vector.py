@@ -47,8 +47,10 @@ def assert_same(a, b, path=""):
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-12, err_msg=path)
 
 
-def run_both(native: VectorEnv, reference: VectorEnv, steps: int, seed: int, scale: float = 0.3) -> int:
-    """Step both with the same random actions; return how many sub-env episodes ended."""
+def run_both(native: VectorEnv, reference: VectorEnv, steps: int, seed: int, scale: float = 0.3,
+             infos: list | None = None) -> tuple[int, int]:
+    """Step both with the same random actions; return how many sub-env episodes ended and how many
+    passes were lost (``infos``: a list to collect the step infos in)."""
     rng = np.random.default_rng(seed)
     assert_same(native.reset(seed=seed), reference.reset(seed=seed))
     ended, lost = 0, 0
@@ -58,6 +60,8 @@ def run_both(native: VectorEnv, reference: VectorEnv, steps: int, seed: int, sca
         assert_same(got, want)
         ended += int(np.sum(got[2] | got[3]))
         info = got[4]
+        if infos is not None:
+            infos.append(info)
         lost += sum(bool(r) for r, m in zip(info.get("reason", ()), info.get("_reason", ())) if m)
     return ended, lost
 
@@ -255,3 +259,46 @@ def test_batched_spectral_features_are_each_pass_alone_through_lengths_nan_and_o
         np.testing.assert_array_equal(a, b)
     with pytest.raises(ValueError, match="time_axis must be 0 or 1"):
         spectral_features(u_fbs[0], u_ffs[0], 0.01, 2.0, time_axis=2)
+
+
+# ------------------------------------------------------------------ ODV-ZPathILCTrack-v0
+
+TRACK_KWARGS = {"split": "train", "horizon": (2, 4), "shift_probability": 1.0, "centre": (0.53, 0.15),
+                "gamma_range": (0.0, 1.4), "t_l_range": (0.1, 1.0)}
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_track_batched_equals_single_track_envs_seeded_s_plus_i_through_shifts_and_autoresets(threads):
+    from odv_env.tracks import TRACK_ENV_ID, make_track_env
+
+    native = gym.make_vec(TRACK_ENV_ID, num_envs=3, vectorization_mode="vector_entry_point", num_threads=threads,
+                          **TRACK_KWARGS)
+    assert isinstance(native, ZPathILCVectorEnv) and native.single_observation_space.shape == (27,)
+    reference = SyncVectorEnv([functools.partial(make_track_env, **TRACK_KWARGS) for _ in range(3)])
+    infos: list = []
+    ended, _ = run_both(native, reference, 12, seed=11, scale=1.0, infos=infos)
+    shifted = [info["shift"]["at_pass"][i] for info in infos for i in np.flatnonzero(info.get("_shift", []))]
+    assert ended >= 6 and shifted  # K in 2..4: several episodes, each with its shift event
+    native.close()
+
+
+def test_track_batched_refuses_a_bad_action_naming_the_sub_env_and_splits_into_shards():
+    from odv_env.envs.sharded import ShardedILCVectorEnv
+    from odv_env.tracks import TRACK_ENV_ID
+
+    envs = gym.make_vec(TRACK_ENV_ID, num_envs=2, vectorization_mode="vector_entry_point", **TRACK_KWARGS)
+    envs.reset(seed=0)
+    passes = [env.unwrapped._trial.pass_count for env in envs.envs]
+    with pytest.raises(ValueError, match="sub-environment 1: action must be finite"):
+        envs.step(np.array([[0.0, 0.0], [np.nan, 0.0]], np.float32))
+    assert [env.unwrapped._trial.pass_count for env in envs.envs] == passes
+    sharded = gym.make_vec(TRACK_ENV_ID, num_envs=2, vectorization_mode="vector_entry_point", workers=2,
+                           **TRACK_KWARGS)
+    try:
+        assert isinstance(sharded, ShardedILCVectorEnv) and not sharded.unwrapped_sub_envs
+        assert_same(sharded.reset(seed=3), envs.reset(seed=3))
+        actions = np.array([[0.2, -0.1], [-0.3, 0.4]], np.float32)
+        assert_same(sharded.step(actions), envs.step(actions))
+    finally:
+        sharded.close()
+        envs.close()
