@@ -92,12 +92,12 @@ class TrainConfig:
 
 VEC_ENVS = ("batched", "subproc", "dummy")
 """``--vec-env`` choices."""
-DEFAULT_VEC_ENV = {"ODV-ZPath-v0": "batched", "ODV-ZPathILC-v0": "batched"}
+DEFAULT_VEC_ENV = {"ODV-ZPath-v0": "batched", "ODV-ZPathILC-v0": "batched", "ODV-ZPathILCTrack-v0": "batched"}
 """The fastest ``--vec-env`` per id, measured on the 2-core machine (the Speed guide, docs/speed.md): the per-period
 env gains ~5x from one jitted call for all sub-envs; the trial env's two passes run on both cores in one kernel
 call (SAC and PPO with 2 envs, steady rate: median 1.18x and 1.22x subproc's steps/s; it also starts
-faster, no worker processes to spawn). Ids without a native vector env (the track env, say) step one
-after another ("dummy")."""
+faster, no worker processes to spawn); the track env's four (the shipped PPO), whose paths differ in length,
+gain less (steady about 1.1x subproc's, 1.3x dummy's). Other ids step one after another ("dummy")."""
 
 
 def _algo_kwargs(hyperparams: dict[str, Any]) -> tuple[str, dict[str, Any], dict[str, Any] | None]:

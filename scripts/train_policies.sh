@@ -18,7 +18,8 @@ lane() {
   if [[ "$variant" == *-fine ]]; then action="${variant%-fine}"; hp=(--hyperparams baselines/hyperparams/ppo-fine.yml); fi
   for seed in 0 1 2 3 4; do
     out="runs/v2/ppo-$variant/seed$seed"
-    nice -n 5 odv-ilc train --algo ppo --variant "$action" "${hp[@]}" --seed "$seed" --total-timesteps "$STEPS" \
+    # --vec-env dummy: the variants already train side by side, one process (one core) each
+    nice -n 5 odv-ilc train --algo ppo --variant "$action" "${hp[@]}" --vec-env dummy --seed "$seed" --total-timesteps "$STEPS" \
       --eval-freq 2000 --eval-episodes 9 --checkpoint-freq 4000 --out "$out" --no-progress --resume
     dest="baselines/policies/ppo-$variant/seed$seed"
     rm -rf "$dest.tmp" && mkdir -p "$dest.tmp"
