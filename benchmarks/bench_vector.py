@@ -14,8 +14,13 @@ compare across runs; the script prints the load average too).
           N = 2 batched on one numba thread (what the batched form costs a sub-env).
   ZPATH   ``ODV-ZPath-v0``: one single env against the batched env with N = 64 (every period of
           the 64 in one jitted call); goal >= 3x.
+  TRACK   ``ODV-ZPathILCTrack-v0`` on the shipped learned tuners' training kwargs (variant
+          ``shared``: random train paths, so the sub-envs' passes differ in length): one single
+          env against the batched env with N = 4 (the shipped PPO's) and 16, and N = 4 as SB3's
+          ``SubprocVecEnv``.
   TRAIN   SB3 SAC and PPO training steps/s on ``ODV-ZPathILC-v0`` with the shipped hyperparameters
-          (2 envs) and ``--vec-env batched`` against ``subproc`` and ``dummy``; evaluation and
+          (2 envs), and PPO on ``ODV-ZPathILCTrack-v0`` as the shipped tuners train (variant
+          ``shared``, 4 envs) (``TRAINING``), with ``--vec-env batched`` against ``subproc`` and ``dummy``; evaluation and
           checkpoints out of the way, so the figure is environment plus learning. ``--repeats``
           runs of each, in turns; medians of the rates and of the paired ratios. Two rates per
           run: the steady one (first step to the end of learning: what a long run sees) and the
@@ -61,6 +66,17 @@ import numpy as np  # noqa: E402
 import odv_env  # noqa: E402,F401  (registers the ids)
 
 ILC, ZPATH = "ODV-ZPathILC-v0", "ODV-ZPath-v0"
+TRACK = "ODV-ZPathILCTrack-v0"
+TRAINING = {"sac": ("sac", ILC, None), "ppo": ("ppo", ILC, None), "ppo_track": ("ppo", TRACK, "shared")}
+"""The training runs measured: (algorithm, env id, benchmark v2 training variant or None for the
+id's defaults), each with its shipped hyperparameters (baselines/hyperparams)."""
+
+
+def track_kwargs(split: str = "train") -> dict:
+    """The env kwargs the shipped learned tuners train on (``odv-ilc train --variant shared``)."""
+    from baselines.selection import variant_env_kwargs
+
+    return variant_env_kwargs("shared", split)
 
 
 def _actions(space: gym.Space, rng: np.random.Generator, scale: float, shape: tuple[int, ...]) -> np.ndarray:
@@ -121,11 +137,11 @@ class SubprocMeter(Meter):
     worker per sub-env, ``baselines.train.make_vec_env``) with N = n: the env side of the training
     comparison: how much of the machine's cores two processes already use."""
 
-    def __init__(self, env_id: str, n: int, scale: float) -> None:
+    def __init__(self, env_id: str, n: int, scale: float, **kwargs) -> None:
         from baselines.train import make_vec_env
 
         self.n = n
-        self.env = make_vec_env(env_id, n, 0, {}, "subproc")
+        self.env = make_vec_env(env_id, n, 0, kwargs, "subproc")
         self.pool = _actions(self.env.action_space, np.random.default_rng(0), scale, (16, n))
         self.env.reset()  # SB3 vector envs reset finished sub-envs themselves: Meter's window just steps
         self.steps = 0
@@ -221,20 +237,24 @@ def needed_speedup(share: float, target: float) -> float:
     return share / rest if rest > 0 else math.inf
 
 
-def train_rate(algo: str, vec_env: str, steps: int) -> tuple[float, float, float]:
-    """SB3 training steps/s on the shipped hyperparameters: the whole run's (the run's own summary:
-    learning, the first reset and closing the envs), the steady one (first step to the end of
-    learning, past SAC's warm-up: what a long run sees), and the share of the steady time spent
-    collecting rollouts."""
+def train_rate(run: str, vec_env: str, steps: int) -> tuple[float, float, float]:
+    """SB3 training steps/s of ``TRAINING[run]`` on the shipped hyperparameters: the whole run's
+    (the run's own summary: learning, the first reset and closing the envs), the steady one (first
+    step to the end of learning, past SAC's warm-up: what a long run sees), and the share of the
+    steady time spent collecting rollouts."""
     from baselines import train
+    from baselines.selection import variant_env_kwargs
 
+    algo, env_id, variant = TRAINING[run]
+    envs = {} if variant is None else {"env_kwargs": variant_env_kwargs(variant),
+                                       "eval_env_kwargs": variant_env_kwargs(variant, "validation")}
     clock = _clock()
     with tempfile.TemporaryDirectory() as out:
-        config = train.TrainConfig(algo=algo, total_timesteps=steps, seed=0, out=out, vec_env=vec_env,
-                                   eval_freq=10**9, checkpoint_freq=10**9)
+        config = train.TrainConfig(algo=algo, env_id=env_id, total_timesteps=steps, seed=0, out=out, vec_env=vec_env,
+                                   eval_freq=10**9, checkpoint_freq=10**9, **envs)
         whole = float(train.train(config, progress_bar=False, callbacks=[clock])["steps_per_s"])
     if clock.first is None or clock.last is None:
-        raise RuntimeError(f"{algo}/{vec_env}: no step past learning_starts in {steps} steps: raise --train-steps")
+        raise RuntimeError(f"{run}/{vec_env}: no step past learning_starts in {steps} steps: raise --train-steps")
     (t0, n0), (t1, n1) = clock.first, clock.last
     return whole, (n1 - n0) / (t1 - t0), clock.collecting / (t1 - t0)
 
@@ -279,6 +299,17 @@ def main(argv: list[str] | None = None) -> int:
         report["env_x_subproc"] = ilc["batched_2"]["x_single"] / ilc["subproc_2"]["x_single"]
         say(f"so at N = 2 the batched env runs {report['env_x_subproc']:.2f} x subproc's env, and "
             f"{ilc['batched_2']['x_single'] / ilc['onethread_2']['x_single']:.2f} x itself on one thread")
+        kw = track_kwargs()
+        meters = {"single": Meter(TRACK, None, 1.0, **kw), **{f"batched_{n}": Meter(TRACK, n, 1.0, **kw) for n in (4, 16)},
+                  "subproc_4": SubprocMeter(TRACK, 4, 1.0, **kw)}
+        track = interleaved(meters, args.seconds / 3, rounds)
+        for meter in meters.values():
+            meter.env.close()
+        report["track"] = track
+        say(f"{TRACK} (training variant 'shared': random train paths of different lengths) single env: "
+            f"{track['single']['steps_per_s']:.1f} steps/s; "
+            + ", ".join(f"{'SB3 SubprocVecEnv' if name.startswith('subproc') else 'batched'} N={name.split('_')[1]}: "
+                        f"{row['x_single']:.2f} x" for name, row in track.items() if name != "single"))
         zpath = interleaved({"single": Meter(ZPATH, None, 0.2), "batched_64": Meter(ZPATH, 64, 0.2)}, args.seconds / 3,
                             rounds)
         report["zpath"] = zpath
@@ -287,32 +318,35 @@ def main(argv: list[str] | None = None) -> int:
     if not args.skip_train:
         report["train"] = {}
         kinds = ("batched", "subproc", "dummy")
-        for algo in ("sac", "ppo"):
+        for run in TRAINING:  # a run's name: sac, ppo (ODV-ZPathILC-v0), ppo_track (the shipped tuners' training)
             runs: dict[str, dict[str, list[float]]] = {part: {kind: [] for kind in kinds}
                                                        for part in ("whole", "steady", "collecting")}
             for r in range(max(1, args.repeats)):  # in turns, as above: the host's drift hits every kind alike
                 for kind in kinds if r % 2 else kinds[::-1]:
-                    for part, value in zip(("whole", "steady", "collecting"), train_rate(algo, kind, args.train_steps)):
+                    for part, value in zip(("whole", "steady", "collecting"), train_rate(run, kind, args.train_steps)):
                         runs[part][kind].append(value)
-            report["train"][algo] = {"collecting_share": {kind: float(np.median(v)) for kind, v in runs["collecting"].items()}}
+            report["train"][run] = {"collecting_share": {kind: float(np.median(v)) for kind, v in runs["collecting"].items()}}
             for part, label in (("steady", "steady (first step past any warm-up to the end of learning)"),
                                 ("whole", "whole run (with the first reset and closing the envs)")):
                 rates = {kind: float(np.median(v)) for kind, v in runs[part].items()}
                 ratios = {f"batched_x_{kind}": float(np.median(np.divide(runs[part]["batched"], runs[part][kind])))
                           for kind in ("subproc", "dummy")}
-                report["train"][algo][part] = {**rates, **ratios}
-                say(f"{algo} training steps/s, {label}: batched {rates['batched']:.1f}, subproc {rates['subproc']:.1f} "
+                report["train"][run][part] = {**rates, **ratios}
+                say(f"{run} training steps/s, {label}: batched {rates['batched']:.1f}, subproc {rates['subproc']:.1f} "
                     f"({ratios['batched_x_subproc']:.2f} x), dummy {rates['dummy']:.1f} "
                     f"({ratios['batched_x_dummy']:.2f} x)")
-            share = report["train"][algo]["collecting_share"]
-            line = (f"{algo} share of the steady time collecting rollouts (policy and env steps; the rest is learning): "
+            share = report["train"][run]["collecting_share"]
+            line = (f"{run} share of the steady time collecting rollouts (policy and env steps; the rest is learning): "
                     + ", ".join(f"{kind} {share[kind]:.0%}" for kind in kinds))
             needed = needed_speedup(share["subproc"], GOAL_X_SUBPROC)
-            report["train"][algo]["env_needed_x_subproc"] = needed
+            report["train"][run]["env_needed_x_subproc"] = needed
             line += (f"; so {GOAL_X_SUBPROC} x subproc's training rate needs the env side "
                      + (f"{needed:.2f} x subproc's" if math.isfinite(needed) else "to take no time at all"))
-            if "ilc" in report:
-                line += f" (measured above: {report['env_x_subproc']:.2f} x)"
+            section, batched, subproc = ("track", "batched_4", "subproc_4") if run == "ppo_track" else (
+                "ilc", "batched_2", "subproc_2")  # the env of this run at its shipped N
+            if section in report:
+                env_x = report[section][batched]["x_single"] / report[section][subproc]["x_single"]
+                line += f" (measured above: {env_x:.2f} x)"
             say(line)
     report["load_average_end"] = os.getloadavg()
     say(f"load average (1, 5, 15 min): start {report['load_average_start']}, end {report['load_average_end']}")
