@@ -143,6 +143,7 @@ def make_vec_env(env_id: str, n_envs: int, seed: int, env_kwargs: dict[str, Any]
     import gymnasium as gym
 
     import odv_env
+    from odv_env.tracks import TRACK_ENV_ID  # registers the track id, for every kind below
 
     if vec_env == "batched":
         spec = gym.spec(env_id)
@@ -156,8 +157,6 @@ def make_vec_env(env_id: str, n_envs: int, seed: int, env_kwargs: dict[str, Any]
         venv.seed(seed)
         venv.action_space.seed(seed)
         return VecMonitor(venv)
-
-    from odv_env.tracks import TRACK_ENV_ID
 
     if env_id in odv_env.ENV_IDS:
         env_id = f"odv_env:{env_id}"  # subprocesses import the package (and so register the ids) themselves

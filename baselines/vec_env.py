@@ -141,7 +141,8 @@ class GymnasiumVecEnv(VecEnv):
             return list(self.venv.call(method_name, *method_args, **method_kwargs))
         if hasattr(self.venv, "_sync"):  # the per-period env keeps its sub-envs' positions itself
             self.venv._sync()
-        return [getattr(envs[i], method_name)(*method_args, **method_kwargs) for i in self._get_indices(indices)]
+        # through wrappers (a track env's sub-envs are TrackEnvs), as DummyVecEnv and Gymnasium's call reach it
+        return [envs[i].get_wrapper_attr(method_name)(*method_args, **method_kwargs) for i in self._get_indices(indices)]
 
     def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
         envs = self._sub_envs()

@@ -243,8 +243,8 @@ def make_track_vector(num_envs: int = 1, num_threads: int | None = None, workers
                       **env_kwargs: Any) -> gym.vector.VectorEnv:
     """The ``vector_entry_point`` of ``ODV-ZPathILCTrack-v0``: N track envs whose passes run in one
     batched kernel call, as ``ODV-ZPathILC-v0``'s (``num_threads``, ``workers`` as there); each
-    sub-environment is a :class:`TrackEnv` over a bare ``ZPathILCEnv`` and gives what
-    ``gymnasium.make(TRACK_ENV_ID)`` gives with the same seed."""
+    sub-environment is a :class:`TrackEnv` over a bare ``ZPathILCEnv``, and sub-environment i,
+    reset with seed s + i, gives what ``gymnasium.make(TRACK_ENV_ID)`` gives reset with that seed."""
     from .envs.vector import ilc_vector_env
 
     track = dict(iterations=iterations, horizon=horizon, shift=shift, shift_probability=shift_probability,

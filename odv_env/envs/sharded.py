@@ -1,4 +1,5 @@
-"""``ODV-ZPathILC-v0`` on several processes: ``gymnasium.make_vec(ID, num_envs=N, workers=W)``.
+"""``ODV-ZPathILC-v0`` on several processes: ``gymnasium.make_vec(ID, num_envs=N, workers=W)`` (and
+the track env, ``ODV-ZPathILCTrack-v0``, alike: shards over its ``TrackEnv`` sub-environments).
 
 ``ZPathILCVectorEnv`` runs its N passes in one kernel call on numba's threads, but the bookkeeping
 around them (the settings, the records, the observations) on the calling thread alone: with 2 cores
@@ -47,8 +48,8 @@ __all__ = ["ShardedILCVectorEnv"]
 
 
 class ShardedILCVectorEnv(VectorEnv):
-    """N ``ZPathILCEnv`` sub-environments in ``workers`` shards, all but the first in worker
-    processes (see the module docstring)."""
+    """N ``ZPathILCEnv`` sub-environments (or ``TrackEnv`` over one) in ``workers`` shards, all but
+    the first in worker processes (see the module docstring)."""
 
     unwrapped_sub_envs = True
     """Whether its sub-environments are bare ``ZPathILCEnv`` (False: ``TrackEnv`` over one, the only

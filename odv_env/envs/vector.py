@@ -1,4 +1,5 @@
-"""Native vector environments for both ids: ``gymnasium.make_vec(ID, num_envs=N)``.
+"""Native vector environments for both ids: ``gymnasium.make_vec(ID, num_envs=N)`` (and, through
+``ZPathILCVectorEnv``, the track env's: ``odv_env.tracks.make_track_vector``).
 
 Both are ``gymnasium.vector.SyncVectorEnv`` subclasses over N instances of the single
 environment (the exact single-env code, so sub-environment i with seed s + i gives the numbers of
@@ -60,7 +61,8 @@ __all__ = ["ZPathILCVectorEnv", "ZPathVectorEnv", "ilc_vector_env", "make_zpath_
 
 
 class ZPathILCVectorEnv(SyncVectorEnv):
-    """N ``ZPathILCEnv`` sub-environments whose passes run in one batched kernel call (module docstring)."""
+    """N ``ZPathILCEnv`` sub-environments (or ``TrackEnv`` over one) whose passes run in one batched
+    kernel call (module docstring)."""
 
     def __init__(self, env_fns: Sequence[Callable[[], Any]], num_threads: int | None = None,
                  first_index: int = 0) -> None:
@@ -69,10 +71,10 @@ class ZPathILCVectorEnv(SyncVectorEnv):
         super().__init__(env_fns, copy=True, autoreset_mode=AutoresetMode.NEXT_STEP)
         if num_threads is not None:
             num_threads = _check_count(num_threads, "num_threads (None: all of numba's)")
-        for env in self.envs:
-            if not hasattr(env, "_reset_prepare"):
-                raise TypeError(f"ZPathILCVectorEnv needs bare ZPathILCEnv sub-environments (or TrackEnv over "
-                                f"one), got {env!r}")
+        for env in self.envs:  # the split methods of a TrackEnv call its inner env's directly: nothing between
+            if not (hasattr(env, "_reset_prepare") and getattr(env, "env", env) is env.unwrapped):
+                raise TypeError(f"ZPathILCVectorEnv needs bare ZPathILCEnv sub-environments (or TrackEnv directly "
+                                f"over one), got {env!r}")
         # a sub-environment's split reset and step are its own (a TrackEnv adds to them); the trial,
         # the learning step and the ILC memory are its ZPathILCEnv's
         self._bases = [env.unwrapped for env in self.envs]

@@ -79,6 +79,9 @@ def test_batched_track_env_equals_dummy_through_shifts_and_budgets():
     batched, dummy = _both(TRACK_ENV_ID, 2, 5, kwargs)
     dones, truncations = _compare(batched, dummy, 7, 1.0)
     assert dones >= 4 and truncations >= 1  # the track's K ends episodes (truncated unless they diverge)
+    # methods of the inner env, through the TrackEnv, as DummyVecEnv reaches them
+    np.testing.assert_array_equal(batched.env_method("settings_to_action", 1.0, 0.3),
+                                  dummy.env_method("settings_to_action", 1.0, 0.3))
     batched.close()
     dummy.close()
 
@@ -139,6 +142,19 @@ def test_subproc_workers_are_pinned_but_this_process_keeps_its_environment(monke
         assert len(venv.reset()) == 2
     finally:
         venv.close()
+
+
+def test_the_track_env_trains_batched_by_default_in_a_fresh_process(tmp_path):
+    # nothing imported odv_env.tracks (which registers the id) before make_vec_env looks the id up
+    import subprocess
+    import sys
+
+    code = ("from baselines import train; c = train.TrainConfig(algo='ppo', env_id='ODV-ZPathILCTrack-v0').resolve(); "
+            "v = train.make_vec_env(c.env_id, 2, 0, {'iterations': 2, 'script': 'translate(1,0,2);'}, c.vec_env); "
+            "print(c.vec_env, v.num_envs, v.reset().shape)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == ["batched", "2", "(2,", "27)"]
 
 
 def test_batched_needs_a_native_vector_env():

@@ -296,9 +296,22 @@ def test_track_batched_refuses_a_bad_action_naming_the_sub_env_and_splits_into_s
                            **TRACK_KWARGS)
     try:
         assert isinstance(sharded, ShardedILCVectorEnv) and not sharded.unwrapped_sub_envs
-        assert_same(sharded.reset(seed=3), envs.reset(seed=3))
-        actions = np.array([[0.2, -0.1], [-0.3, 0.4]], np.float32)
-        assert_same(sharded.step(actions), envs.step(actions))
+        infos: list = []
+        ended, _ = run_both(sharded, envs, 8, seed=3, scale=1.0, infos=infos)  # K in 2..4, a shift at pass >= 2
+        assert ended >= 3 and any(info.get("_shift", np.zeros(1)).any() for info in infos)
     finally:
         sharded.close()
         envs.close()
+
+
+def test_a_wrapper_between_a_track_env_and_its_inner_env_is_refused():
+    from gymnasium.wrappers import TransformObservation
+
+    from odv_env.tracks import TrackEnv
+
+    def wrapped():  # the batched env calls the inner env's split methods directly: a wrapper there would be skipped
+        inner = ZPathILCEnv(iterations=4, script=ILC_PATH)
+        return TrackEnv(TransformObservation(inner, lambda obs: obs * 0, inner.observation_space), iterations=2)
+
+    with pytest.raises(TypeError, match="TrackEnv directly over one"):
+        ZPathILCVectorEnv([wrapped])
