@@ -130,8 +130,8 @@ class GymnasiumVecEnv(VecEnv):
             self._all(indices, "set_attr")
             self.venv.set_attr(attr_name, [value] * self.num_envs)
             return
-        for i in self._get_indices(indices):
-            setattr(envs[i], attr_name, value)
+        for i in self._get_indices(indices):  # where the attribute lives (a TrackEnv's inner env, say), as
+            envs[i].set_wrapper_attr(attr_name, value)  # Gymnasium's set_attr and a sharded env's do
 
     def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
                    **method_kwargs: Any) -> list[Any]:

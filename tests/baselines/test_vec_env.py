@@ -82,6 +82,8 @@ def test_batched_track_env_equals_dummy_through_shifts_and_budgets():
     # methods of the inner env, through the TrackEnv, as DummyVecEnv reaches them
     np.testing.assert_array_equal(batched.env_method("settings_to_action", 1.0, 0.3),
                                   dummy.env_method("settings_to_action", 1.0, 0.3))
+    batched.set_attr("split", "test", indices=1)  # set where it lives, the inner env, as workers=2 sets it
+    assert batched.venv.venv.envs[1].unwrapped.split == "test" and batched.get_attr("split") == ["train", "test"]
     batched.close()
     dummy.close()
 
