@@ -127,8 +127,9 @@ class TrackEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return self._begin(*self.env.reset(seed=seed, options=options))
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        inner_action = self._centred(action)  # checked before anything changes
         self._apply_shift()
-        obs, _, terminated, _, info = self.env.step(self._centred(action))
+        obs, _, terminated, _, info = self.env.step(inner_action)
         return self._end(obs, terminated, info)
 
     def _reseed(self, seed: int | None) -> None:
@@ -162,10 +163,13 @@ class TrackEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
             trial.config = apply_shift(base.scenario.config, self.shift)
 
     def _centred(self, action: Any) -> Any:
-        """The inner env's action for a track action (the centred map, when there is one)."""
+        """The inner env's action for a track action (the centred map, when there is one). The
+        action is checked first, as the inner env checks its own (shape, finite, in [-1, 1]): the
+        map would otherwise broadcast a wrong shape, clip a value outside the space and name a NaN
+        by the mapped action."""
         if self._c is None:
             return action
-        a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+        a = self.env.unwrapped._check_action(action)
         return np.where(a >= 0, self._c + a * (1.0 - self._c), self._c + a * (1.0 + self._c)).astype(np.float32)
 
     def _end(self, obs: np.ndarray, terminated: bool, info: dict[str, Any]) -> tuple[np.ndarray, float, bool, bool, dict]:

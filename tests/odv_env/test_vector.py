@@ -315,3 +315,22 @@ def test_a_wrapper_between_a_track_env_and_its_inner_env_is_refused():
 
     with pytest.raises(TypeError, match="TrackEnv directly over one"):
         ZPathILCVectorEnv([wrapped])
+
+
+@pytest.mark.parametrize("bad,message", [([7.0, -9.0], "outside the action space"), (0.5, "must have shape"),
+                                         ([np.nan, 0.0], r"must be finite, got \[nan, 0.0\]")])
+def test_a_centred_track_env_checks_the_action_it_is_given_before_anything_changes(bad, message):
+    from odv_env.tracks import make_track_env
+
+    env = make_track_env(**{**TRACK_KWARGS, "horizon": (3, 3)})
+    env.reset(seed=0)
+    base = env.unwrapped
+    passes, config = base._trial.pass_count, base._trial.config
+    for _ in range(3):  # up to the shift event's pass (2 or 3): its vehicle change waits for a valid action
+        with pytest.raises(ValueError, match=message):
+            env.step(bad)
+        assert base._trial.pass_count == passes and base._trial.config is config
+        if env.shift.at_pass == env._i + 1:
+            break
+        env.step(np.zeros(2, np.float32))
+        passes, config = base._trial.pass_count, base._trial.config
