@@ -147,10 +147,11 @@ class GymnasiumVecEnv(VecEnv):
     def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
         envs = self._sub_envs()
         if envs is None:
-            if not getattr(self.venv.unwrapped, "unwrapped_sub_envs", False):
+            wrappers = getattr(self.venv.unwrapped, "sub_env_wrappers", None)
+            if wrappers is None:
                 raise NotImplementedError(f"{type(self.venv.unwrapped).__name__} does not expose its sub-envs "
                                           "(no .envs): env_is_wrapped cannot look at them")
-            return [False] * len(list(self._get_indices(indices)))
+            return [any(issubclass(w, wrapper_class) for w in wrappers)] * len(list(self._get_indices(indices)))
         out = []
         for i in self._get_indices(indices):
             env, wrapped = envs[i], False

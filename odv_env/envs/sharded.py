@@ -51,10 +51,11 @@ class ShardedILCVectorEnv(VectorEnv):
     """N ``ZPathILCEnv`` sub-environments (or ``TrackEnv`` over one) in ``workers`` shards, all but
     the first in worker processes (see the module docstring)."""
 
-    unwrapped_sub_envs = True
-    """Whether its sub-environments are bare ``ZPathILCEnv`` (False: ``TrackEnv`` over one, the only
-    wrapper ``ZPathILCVectorEnv`` takes): what ``baselines.vec_env.GymnasiumVecEnv.env_is_wrapped``
-    answers without reaching them, when it is True."""
+    sub_env_wrappers: tuple[type, ...] = ()
+    """The wrapper classes around every sub-environment, outermost first (``()``: bare
+    ``ZPathILCEnv``; ``(TrackEnv,)`` for the track env): sub-environment 0's, which the same
+    functions made as every other's. What ``baselines.vec_env.GymnasiumVecEnv.env_is_wrapped``
+    answers without reaching them."""
 
     def __init__(self, env_fns: Sequence[Callable[[], Any]], workers: int = 2, num_threads: int = 1,
                  context: str | None = None) -> None:
@@ -90,7 +91,7 @@ class ShardedILCVectorEnv(VectorEnv):
                 self._processes.append(process)
             start, stop = self._shards[0]  # made while the workers build theirs (they start at once)
             self._local = ZPathILCVectorEnv(env_fns[start:stop], num_threads=self.num_threads, first_index=start)
-            self.unwrapped_sub_envs = self._local.envs[0] is self._local.envs[0].unwrapped
+            self.sub_env_wrappers = _wrappers(self._local.envs[0])
             shapes = self._gather("describe")
             for (start, _), shape in zip(self._shards[1:], shapes[1:]):  # SyncVectorEnv's check, across shards
                 for name, mine, first in zip(("observation", "action"), shape["spaces"], shapes[0]["spaces"]):
@@ -276,6 +277,15 @@ class ShardedILCVectorEnv(VectorEnv):
             self.close_extras()
         except Exception:  # noqa: BLE001 -- interpreter shutdown
             pass
+
+
+def _wrappers(env: Any) -> tuple[type, ...]:
+    """The classes of the wrappers around ``env``, outermost first."""
+    out = []
+    while env is not env.unwrapped:
+        out.append(type(env))
+        env = env.env
+    return tuple(out)
 
 
 def _serve(pipe: Connection, env_fns: CloudpickleWrapper, first_index: int, num_threads: int) -> None:

@@ -295,7 +295,11 @@ def test_track_batched_refuses_a_bad_action_naming_the_sub_env_and_splits_into_s
     sharded = gym.make_vec(TRACK_ENV_ID, num_envs=2, vectorization_mode="vector_entry_point", workers=2,
                            **TRACK_KWARGS)
     try:
-        assert isinstance(sharded, ShardedILCVectorEnv) and not sharded.unwrapped_sub_envs
+        from baselines.vec_env import GymnasiumVecEnv
+        from odv_env.tracks import TrackEnv
+
+        assert isinstance(sharded, ShardedILCVectorEnv) and sharded.sub_env_wrappers == (TrackEnv,)
+        assert GymnasiumVecEnv(sharded).env_is_wrapped(TrackEnv) == [True, True]
         infos: list = []
         ended, _ = run_both(sharded, envs, 8, seed=3, scale=1.0, infos=infos)  # K in 2..4, a shift at pass >= 2
         assert ended >= 3 and any(info.get("_shift", np.zeros(1)).any() for info in infos)
