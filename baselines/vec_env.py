@@ -14,9 +14,12 @@ kernel call) train SB3 models:
 * seeding: SB3's ``seed(s)`` stores s + i for the next reset; Gymnasium's ``reset(seed=[...])``
   takes them, so sub-env i sees what it sees in a ``DummyVecEnv`` made by ``make_vec_env(seed=s)``.
 
-``env_method``/``get_attr``/``set_attr`` go to the sub-environments through the vector env's
-``call``/``get_attr``/``set_attr`` (for a vector env over worker processes, ``make_vec(...,
-workers=W)``, ``env_method`` and ``set_attr`` reach all sub-envs at once, not some). Wrap it in
+``get_attr`` goes through the vector env's ``get_attr``; ``env_method`` and ``set_attr`` reach the
+named sub-environments themselves where the vector env holds them (``envs``), through their
+wrappers (``get_wrapper_attr``/``set_wrapper_attr``, Gymnasium's semantics: an attribute is set
+where it lives, a ``TrackEnv``'s inner env, say, where SB3's ``DummyVecEnv`` sets it on its outer
+``Monitor``), and otherwise go through the vector env's ``call``/``set_attr`` (over worker
+processes, ``make_vec(..., workers=W)``, all sub-envs at once, not some). Wrap it in
 ``VecMonitor`` for episode statistics (SB3's ``make_vec_env`` puts a ``Monitor`` on each env; a
 vector env has none).
 """
@@ -151,7 +154,8 @@ class GymnasiumVecEnv(VecEnv):
             if wrappers is None:
                 raise NotImplementedError(f"{type(self.venv.unwrapped).__name__} does not expose its sub-envs "
                                           "(no .envs): env_is_wrapped cannot look at them")
-            return [any(issubclass(w, wrapper_class) for w in wrappers)] * len(list(self._get_indices(indices)))
+            count = len(self._pick(range(self.num_envs), indices))  # an index out of range raises, as below
+            return [any(issubclass(w, wrapper_class) for w in wrappers)] * count
         out = []
         for i in self._get_indices(indices):
             env, wrapped = envs[i], False

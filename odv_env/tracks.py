@@ -163,13 +163,13 @@ class TrackEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
             trial.config = apply_shift(base.scenario.config, self.shift)
 
     def _centred(self, action: Any) -> Any:
-        """The inner env's action for a track action (the centred map, when there is one). The
-        action is checked first, as the inner env checks its own (shape, finite, in [-1, 1]): the
-        map would otherwise broadcast a wrong shape, clip a value outside the space and name a NaN
-        by the mapped action."""
-        if self._c is None:
-            return action
+        """The inner env's action for a track action (the centred map, when there is one), the
+        action checked first as the inner env checks its own (shape, finite, in [-1, 1]): before
+        the shift event changes the vehicle, and before the map, which would otherwise broadcast a
+        wrong shape, clip a value outside the space and name a NaN by the mapped action."""
         a = self.env.unwrapped._check_action(action)
+        if self._c is None:
+            return action  # as given: the inner env takes it as it always did
         return np.where(a >= 0, self._c + a * (1.0 - self._c), self._c + a * (1.0 + self._c)).astype(np.float32)
 
     def _end(self, obs: np.ndarray, terminated: bool, info: dict[str, Any]) -> tuple[np.ndarray, float, bool, bool, dict]:

@@ -300,6 +300,8 @@ def test_track_batched_refuses_a_bad_action_naming_the_sub_env_and_splits_into_s
 
         assert isinstance(sharded, ShardedILCVectorEnv) and sharded.sub_env_wrappers == (TrackEnv,)
         assert GymnasiumVecEnv(sharded).env_is_wrapped(TrackEnv) == [True, True]
+        with pytest.raises(IndexError):
+            GymnasiumVecEnv(sharded).env_is_wrapped(TrackEnv, indices=[5])
         infos: list = []
         ended, _ = run_both(sharded, envs, 8, seed=3, scale=1.0, infos=infos)  # K in 2..4, a shift at pass >= 2
         assert ended >= 3 and any(info.get("_shift", np.zeros(1)).any() for info in infos)
@@ -321,12 +323,13 @@ def test_a_wrapper_between_a_track_env_and_its_inner_env_is_refused():
         ZPathILCVectorEnv([wrapped])
 
 
+@pytest.mark.parametrize("centre", [(0.53, 0.15), None])
 @pytest.mark.parametrize("bad,message", [([7.0, -9.0], "outside the action space"), (0.5, "must have shape"),
                                          ([np.nan, 0.0], r"must be finite, got \[nan, 0.0\]")])
-def test_a_centred_track_env_checks_the_action_it_is_given_before_anything_changes(bad, message):
+def test_a_track_env_checks_the_action_it_is_given_before_anything_changes(bad, message, centre):
     from odv_env.tracks import make_track_env
 
-    env = make_track_env(**{**TRACK_KWARGS, "horizon": (3, 3)})
+    env = make_track_env(**{**TRACK_KWARGS, "horizon": (3, 3), "centre": centre})
     env.reset(seed=0)
     base = env.unwrapped
     passes, config = base._trial.pass_count, base._trial.config
@@ -338,3 +341,5 @@ def test_a_centred_track_env_checks_the_action_it_is_given_before_anything_chang
             break
         env.step(np.zeros(2, np.float32))
         passes, config = base._trial.pass_count, base._trial.config
+    else:
+        pytest.fail("the shift event's pass was not reached")
