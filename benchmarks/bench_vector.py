@@ -73,10 +73,11 @@ id's defaults), each with its shipped hyperparameters (baselines/hyperparams).""
 
 
 def track_kwargs(split: str = "train") -> dict:
-    """The env kwargs the shipped learned tuners train on (``odv-ilc train --variant shared``)."""
+    """The env kwargs of ``TRAINING["ppo_track"]``'s variant, on which the shipped learned tuners
+    train (``odv-ilc train --variant shared``)."""
     from baselines.selection import variant_env_kwargs
 
-    return variant_env_kwargs("shared", split)
+    return variant_env_kwargs(TRAINING["ppo_track"][2], split)
 
 
 def _actions(space: gym.Space, rng: np.random.Generator, scale: float, shape: tuple[int, ...]) -> np.ndarray:

@@ -195,7 +195,9 @@ class TrackEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return self._begin(*self.env.unwrapped._reset_finish(u_ff, outputs, features))
 
     def _check_action(self, action: Any) -> np.ndarray:
-        return self.env.unwrapped._check_action(self._centred(action))
+        # the track's action space is the inner env's, and the centred map takes it onto itself:
+        # checking the action given is checking the mapped one (``_centred`` checks the same first)
+        return self.env.unwrapped._check_action(action)
 
     def _step_settings(self, action: Any) -> Any:
         return self.env.unwrapped._step_settings(self._centred(action))
