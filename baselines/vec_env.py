@@ -31,6 +31,7 @@ from typing import Any, Sequence
 import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
+from stable_baselines3.common.env_util import is_wrapped
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
 __all__ = ["GymnasiumVecEnv", "unbatch_infos"]
@@ -156,11 +157,4 @@ class GymnasiumVecEnv(VecEnv):
                                           "(no .envs): env_is_wrapped cannot look at them")
             count = len(self._pick(range(self.num_envs), indices))  # an index out of range raises, as below
             return [any(issubclass(w, wrapper_class) for w in wrappers)] * count
-        out = []
-        for i in self._get_indices(indices):
-            env, wrapped = envs[i], False
-            while isinstance(env, gym.Wrapper):
-                wrapped = wrapped or isinstance(env, wrapper_class)
-                env = env.env
-            out.append(wrapped)
-        return out
+        return [is_wrapped(envs[i], wrapper_class) for i in self._get_indices(indices)]  # as DummyVecEnv does

@@ -31,7 +31,9 @@ compare across runs; the script prints the load average too).
           spent collecting rollouts: only that part speeds up with the env, so the script prints
           how much faster than subproc's the env side would have to run for training to reach the
           goal's 1.5 x (Amdahl's law, ``needed_speedup``), next to the ratio the ILC section
-          measured for the batched env at N = 2 (random actions there, so a guide).
+          measured for the batched env at N = 2 (random actions there, so a guide) and the most
+          the machine's cores allow any env against subproc's (the cores' count of single envs,
+          one a core, over subproc's rate: a ceiling, never reached).
 
   KERNEL  ``odv_env.simulate_batch`` (8 passes a call, with its packing and noise drawing) on 2
           numba threads against 1: how far the batched passes scale on this machine's two cores
@@ -347,7 +349,11 @@ def main(argv: list[str] | None = None) -> int:
                 "ilc", "batched_2", "subproc_2")  # the env of this run at its shipped N
             if section in report:
                 env_x = report[section][batched]["x_single"] / report[section][subproc]["x_single"]
-                line += f" (measured above: {env_x:.2f} x)"
+                # no env on C cores outruns C single envs, one a core; subproc already uses them
+                ceiling = report["cores"] / report[section][subproc]["x_single"]
+                report["train"][run]["env_ceiling_x_subproc"] = ceiling
+                line += (f" (measured above: {env_x:.2f} x; the most {report['cores']} cores allow, "
+                         f"{report['cores']} single envs' rate: {ceiling:.2f} x)")
             say(line)
     report["load_average_end"] = os.getloadavg()
     say(f"load average (1, 5, 15 min): start {report['load_average_start']}, end {report['load_average_end']}")
