@@ -17,7 +17,7 @@ compare across runs; the script prints the load average too).
   TRACK   ``ODV-ZPathILCTrack-v0`` on the shipped learned tuners' training kwargs (variant
           ``shared``: random train paths, so the sub-envs' passes differ in length): one single
           env against the batched env with N = 4 (the shipped PPO's) and 16, and N = 4 as SB3's
-          ``SubprocVecEnv``.
+          ``SubprocVecEnv`` and batched on one numba thread.
   TRAIN   SB3 SAC and PPO training steps/s on ``ODV-ZPathILC-v0`` with the shipped hyperparameters
           (2 envs), and PPO on ``ODV-ZPathILCTrack-v0`` as the shipped tuners train (variant
           ``shared``, 4 envs) (``TRAINING``), with ``--vec-env batched`` against ``subproc`` and ``dummy``; evaluation and
@@ -32,8 +32,9 @@ compare across runs; the script prints the load average too).
           how much faster than subproc's the env side would have to run for training to reach the
           goal's 1.5 x (Amdahl's law, ``needed_speedup``), next to the ratio the ILC section
           measured for the batched env at N = 2 (random actions there, so a guide) and the most
-          the machine's cores allow any env against subproc's (the cores' count of single envs,
-          one a core, over subproc's rate: a ceiling, never reached).
+          the machine's cores allow against subproc's: the cores' count times the fastest one-core
+          form measured (the single env, or the batched env on one thread), over subproc's rate
+          (a ceiling for these envs: perfect scaling, never reached).
 
   KERNEL  ``odv_env.simulate_batch`` (8 passes a call, with its packing and noise drawing) on 2
           numba threads against 1: how far the batched passes scale on this machine's two cores
@@ -69,6 +70,7 @@ import odv_env  # noqa: E402,F401  (registers the ids)
 
 ILC, ZPATH = "ODV-ZPathILC-v0", "ODV-ZPath-v0"
 TRACK = "ODV-ZPathILCTrack-v0"
+TRACK_LABELS = {"batched": "batched", "subproc": "SB3 SubprocVecEnv", "onethread": "batched on one thread"}
 TRAINING = {"sac": ("sac", ILC, None), "ppo": ("ppo", ILC, None), "ppo_track": ("ppo", TRACK, "shared")}
 """The training runs measured: (algorithm, env id, benchmark v2 training variant or None for the
 id's defaults), each with its shipped hyperparameters (baselines/hyperparams)."""
@@ -304,14 +306,14 @@ def main(argv: list[str] | None = None) -> int:
             f"{ilc['batched_2']['x_single'] / ilc['onethread_2']['x_single']:.2f} x itself on one thread")
         kw = track_kwargs()
         meters = {"single": Meter(TRACK, None, 1.0, **kw), **{f"batched_{n}": Meter(TRACK, n, 1.0, **kw) for n in (4, 16)},
-                  "subproc_4": SubprocMeter(TRACK, 4, 1.0, **kw)}
+                  "subproc_4": SubprocMeter(TRACK, 4, 1.0, **kw), "onethread_4": Meter(TRACK, 4, 1.0, num_threads=1, **kw)}
         track = interleaved(meters, args.seconds / 3, rounds)
         for meter in meters.values():
             meter.env.close()
         report["track"] = track
         say(f"{TRACK} (training variant 'shared': random train paths of different lengths) single env: "
             f"{track['single']['steps_per_s']:.1f} steps/s; "
-            + ", ".join(f"{'SB3 SubprocVecEnv' if name.startswith('subproc') else 'batched'} N={name.split('_')[1]}: "
+            + ", ".join(f"{TRACK_LABELS[name.split('_')[0]]} N={name.split('_')[1]}: "
                         f"{row['x_single']:.2f} x" for name, row in track.items() if name != "single"))
         zpath = interleaved({"single": Meter(ZPATH, None, 0.2), "batched_64": Meter(ZPATH, 64, 0.2)}, args.seconds / 3,
                             rounds)
@@ -345,15 +347,17 @@ def main(argv: list[str] | None = None) -> int:
             report["train"][run]["env_needed_x_subproc"] = needed
             line += (f"; so {GOAL_X_SUBPROC} x subproc's training rate needs the env side "
                      + (f"{needed:.2f} x subproc's" if math.isfinite(needed) else "to take no time at all"))
-            section, batched, subproc = ("track", "batched_4", "subproc_4") if run == "ppo_track" else (
-                "ilc", "batched_2", "subproc_2")  # the env of this run at its shipped N
+            section, n = ("track", 4) if run == "ppo_track" else ("ilc", 2)  # the env of this run at its shipped N
             if section in report:
-                env_x = report[section][batched]["x_single"] / report[section][subproc]["x_single"]
-                # no env on C cores outruns C single envs, one a core; subproc already uses them
-                ceiling = report["cores"] / report[section][subproc]["x_single"]
+                rows = report[section]
+                env_x = rows[f"batched_{n}"]["x_single"] / rows[f"subproc_{n}"]["x_single"]
+                # C cores run at most C times the fastest one-core form (the single env, or the batched
+                # env on one thread, which shares some work between its sub-envs); subproc already uses them
+                per_core = max(1.0, rows[f"onethread_{n}"]["x_single"])
+                ceiling = report["cores"] * per_core / rows[f"subproc_{n}"]["x_single"]
                 report["train"][run]["env_ceiling_x_subproc"] = ceiling
-                line += (f" (measured above: {env_x:.2f} x; the most {report['cores']} cores allow, "
-                         f"{report['cores']} single envs' rate: {ceiling:.2f} x)")
+                line += (f" (measured above: {env_x:.2f} x; at most {ceiling:.2f} x on {report['cores']} cores: "
+                         f"{report['cores']} x the fastest one-core form, {per_core:.2f} x one env)")
             say(line)
     report["load_average_end"] = os.getloadavg()
     say(f"load average (1, 5, 15 min): start {report['load_average_start']}, end {report['load_average_end']}")
