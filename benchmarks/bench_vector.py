@@ -17,7 +17,7 @@ compare across runs; the script prints the load average too).
   TRACK   ``ODV-ZPathILCTrack-v0`` on the shipped learned tuners' training kwargs (variant
           ``shared``: random train paths, so the sub-envs' passes differ in length): one single
           env against the batched env with N = 4 (the shipped PPO's) and 16, and N = 4 as SB3's
-          ``SubprocVecEnv`` and batched on one numba thread.
+          ``SubprocVecEnv``.
   TRAIN   SB3 SAC and PPO training steps/s on ``ODV-ZPathILC-v0`` with the shipped hyperparameters
           (2 envs), and PPO on ``ODV-ZPathILCTrack-v0`` as the shipped tuners train (variant
           ``shared``, 4 envs) (``TRAINING``), with ``--vec-env batched`` against ``subproc`` and ``dummy``; evaluation and
@@ -29,18 +29,16 @@ compare across runs; the script prints the load average too).
           runs a large share, which flatters the in-process kinds; SAC's steady window starts past
           its ``learning_starts`` warm-up of random actions). And the share of the steady time
           spent collecting rollouts: only that part speeds up with the env, so the script prints
-          how much faster than subproc's the env side would have to run for training to reach the
-          goal's 1.5 x (Amdahl's law, ``needed_speedup``), next to the ratio the ILC section
-          measured for the batched env at N = 2 (random actions there, so a guide) and the most
-          the machine's cores allow against subproc's: the cores' count times the fastest one-core
-          form measured (the single env, or the batched env on one thread), over subproc's rate
-          (a ceiling for these envs: perfect scaling, never reached).
+          how much faster than subproc's batched would have to collect for training to reach the
+          goal's 1.5 x (Amdahl's law, ``needed_speedup``, with batched's own learning time), next
+          to the ratio the env sections measured for the batched env against subproc's at the
+          run's N (random actions and, for ``ODV-ZPathILC-v0``, its default kwargs there, so a guide).
 
   KERNEL  ``odv_env.simulate_batch`` (8 passes a call, with its packing and noise drawing) on 2
           numba threads against 1: how far the batched passes scale on this machine's two cores
           (on a VM whose vCPUs share a host, under 2x); measured first, in the same run.
 
-Steps per second count sub-env steps, resets included as they come (next-step autoreset). The
+Steps per second count sub-env transitions (``Meter``: not resets, nor autoreset steps). The
 environments of one comparison are measured in turns: 3 x ``--repeats`` rounds, each giving every
 one a window of ``--seconds``/3, after a warm-up round that compiles the numba code; reported are
 each one's median rate and the median of its per-round ratios to the single env (the host's speed
@@ -70,7 +68,6 @@ import odv_env  # noqa: E402,F401  (registers the ids)
 
 ILC, ZPATH = "ODV-ZPathILC-v0", "ODV-ZPath-v0"
 TRACK = "ODV-ZPathILCTrack-v0"
-TRACK_LABELS = {"batched": "batched", "subproc": "SB3 SubprocVecEnv", "onethread": "batched on one thread"}
 TRAINING = {"sac": ("sac", ILC, None), "ppo": ("ppo", ILC, None), "ppo_track": ("ppo", TRACK, "shared")}
 """The training runs measured: (algorithm, env id, benchmark v2 training variant or None for the
 id's defaults), each with its shipped hyperparameters (baselines/hyperparams)."""
@@ -90,7 +87,14 @@ def _actions(space: gym.Space, rng: np.random.Generator, scale: float, shape: tu
 
 class Meter:
     """Steps/s of one environment (``n`` None: ``gymnasium.make``; else ``make_vec`` with N = n),
-    random actions, resets as episodes end; every call measures one window of about ``seconds``."""
+    random actions, resets as episodes end; every call measures one window of about ``seconds``.
+
+    A step is a transition: the single env's resets are not counted, and neither is a vector env's
+    step of a sub-env that autoresets on it (Gymnasium's next-step autoreset: that sub-env resets and
+    ignores its action). Counting those as steps made the batched ``ODV-ZPathILC-v0`` read 11/10 of
+    its rate against the single env (10-trial episodes; before 2026-12-15's fifth session)."""
+
+    autoresets = True  # next-step autoreset (Gymnasium); SB3 vector envs reset within the step
 
     def __init__(self, env_id: str, n: int | None, scale: float, **kwargs) -> None:
         self.n = n
@@ -103,21 +107,33 @@ class Meter:
             self.pool = _actions(self.env.single_action_space, rng, scale, (16, n))
         self.env.reset(seed=0)
         self.steps = 0
+        self.resetting = np.zeros(n or 1, dtype=bool)  # the sub-envs whose next step is a reset
+
+    def step(self) -> int:
+        """One step of the env (the single env resets when its episode ends); its transitions."""
+        env, k = self.env, self.steps
+        self.steps += 1
+        if self.n is None:
+            _, _, terminated, truncated, _ = env.step(self.pool[k % 256])
+            if terminated or truncated:
+                env.reset()
+            return 1
+        if not self.autoresets:
+            env.step(self.pool[k % 16])
+            return self.n
+        _, _, terminated, truncated, _ = env.step(self.pool[k % 16])
+        transitions = self.n - int(self.resetting.sum())
+        self.resetting = np.logical_or(terminated, truncated)
+        return transitions
 
     def window(self, seconds: float) -> float:
-        env, pool, start, steps = self.env, self.pool, time.perf_counter(), 0
+        start, steps, transitions = time.perf_counter(), 0, 0
         while True:
-            if self.n is None:
-                _, _, terminated, truncated, _ = env.step(pool[self.steps % 256])
-                if terminated or truncated:
-                    env.reset()
-            else:
-                env.step(pool[self.steps % 16])
-            self.steps += 1
+            transitions += self.step()
             steps += 1
             if steps % 4 == 0 and time.perf_counter() - start >= seconds:
                 break
-        return steps * (self.n or 1) / (time.perf_counter() - start)
+        return transitions / (time.perf_counter() - start)
 
 
 class OldKernelMeter(Meter):
@@ -150,6 +166,8 @@ class SubprocMeter(Meter):
         self.pool = _actions(self.env.action_space, np.random.default_rng(0), scale, (16, n))
         self.env.reset()  # SB3 vector envs reset finished sub-envs themselves: Meter's window just steps
         self.steps = 0
+
+    autoresets = False
 
 
 class KernelMeter:
@@ -234,12 +252,13 @@ GOAL_X_SUBPROC = 1.5
 """Issue 11's goal for SAC and PPO training: ``--vec-env batched`` at this many times subproc's steps/s."""
 
 
-def needed_speedup(share: float, target: float) -> float:
-    """Amdahl's law backwards: how much faster the part of a run that takes ``share`` of its time
-    must become for the whole to run ``target`` times as fast (inf where even a part taking no time
-    would not do: ``1 - share`` alone is more than ``1 / target``)."""
-    rest = 1.0 / target - (1.0 - share)
-    return share / rest if rest > 0 else math.inf
+def needed_speedup(reference_s: float, collecting_s: float, rest_s: float, target: float) -> float:
+    """Amdahl's law backwards, in seconds a step: how much faster than the reference run's
+    ``collecting_s`` (of its ``reference_s``) a run must collect for it to run ``target`` times as
+    fast, when the rest of its step (learning) takes ``rest_s`` (its own, measured: it need not be
+    the reference's). inf where ``rest_s`` alone is more than ``reference_s / target``."""
+    budget = reference_s / target - rest_s
+    return collecting_s / budget if budget > 0 else math.inf
 
 
 def train_rate(run: str, vec_env: str, steps: int) -> tuple[float, float, float]:
@@ -306,14 +325,14 @@ def main(argv: list[str] | None = None) -> int:
             f"{ilc['batched_2']['x_single'] / ilc['onethread_2']['x_single']:.2f} x itself on one thread")
         kw = track_kwargs()
         meters = {"single": Meter(TRACK, None, 1.0, **kw), **{f"batched_{n}": Meter(TRACK, n, 1.0, **kw) for n in (4, 16)},
-                  "subproc_4": SubprocMeter(TRACK, 4, 1.0, **kw), "onethread_4": Meter(TRACK, 4, 1.0, num_threads=1, **kw)}
+                  "subproc_4": SubprocMeter(TRACK, 4, 1.0, **kw)}
         track = interleaved(meters, args.seconds / 3, rounds)
         for meter in meters.values():
             meter.env.close()
         report["track"] = track
         say(f"{TRACK} (training variant 'shared': random train paths of different lengths) single env: "
             f"{track['single']['steps_per_s']:.1f} steps/s; "
-            + ", ".join(f"{TRACK_LABELS[name.split('_')[0]]} N={name.split('_')[1]}: "
+            + ", ".join(f"{'SB3 SubprocVecEnv' if name.startswith('subproc') else 'batched'} N={name.split('_')[1]}: "
                         f"{row['x_single']:.2f} x" for name, row in track.items() if name != "single"))
         zpath = interleaved({"single": Meter(ZPATH, None, 0.2), "batched_64": Meter(ZPATH, 64, 0.2)}, args.seconds / 3,
                             rounds)
@@ -343,21 +362,18 @@ def main(argv: list[str] | None = None) -> int:
             share = report["train"][run]["collecting_share"]
             line = (f"{run} share of the steady time collecting rollouts (policy and env steps; the rest is learning): "
                     + ", ".join(f"{kind} {share[kind]:.0%}" for kind in kinds))
-            needed = needed_speedup(share["subproc"], GOAL_X_SUBPROC)
+            steady = report["train"][run]["steady"]  # seconds a step: subproc's, and batched's learning
+            needed = needed_speedup(1.0 / steady["subproc"], share["subproc"] / steady["subproc"],
+                                    (1.0 - share["batched"]) / steady["batched"], GOAL_X_SUBPROC)
             report["train"][run]["env_needed_x_subproc"] = needed
-            line += (f"; so {GOAL_X_SUBPROC} x subproc's training rate needs the env side "
-                     + (f"{needed:.2f} x subproc's" if math.isfinite(needed) else "to take no time at all"))
-            section, n = ("track", 4) if run == "ppo_track" else ("ilc", 2)  # the env of this run at its shipped N
+            line += (f"; so {GOAL_X_SUBPROC} x subproc's training rate needs collecting "
+                     + (f"{needed:.2f} x as fast as subproc's" if math.isfinite(needed) else "to take no time at all")
+                     + " (batched's learning time as measured)")
+            section, batched, subproc = ("track", "batched_4", "subproc_4") if run == "ppo_track" else (
+                "ilc", "batched_2", "subproc_2")  # the env of this run at its shipped N
             if section in report:
-                rows = report[section]
-                env_x = rows[f"batched_{n}"]["x_single"] / rows[f"subproc_{n}"]["x_single"]
-                # C cores run at most C times the fastest one-core form (the single env, or the batched
-                # env on one thread, which shares some work between its sub-envs); subproc already uses them
-                per_core = max(1.0, rows[f"onethread_{n}"]["x_single"])
-                ceiling = report["cores"] * per_core / rows[f"subproc_{n}"]["x_single"]
-                report["train"][run]["env_ceiling_x_subproc"] = ceiling
-                line += (f" (measured above: {env_x:.2f} x; at most {ceiling:.2f} x on {report['cores']} cores: "
-                         f"{report['cores']} x the fastest one-core form, {per_core:.2f} x one env)")
+                env_x = report[section][batched]["x_single"] / report[section][subproc]["x_single"]
+                line += f" (measured above: {env_x:.2f} x)"
             say(line)
     report["load_average_end"] = os.getloadavg()
     say(f"load average (1, 5, 15 min): start {report['load_average_start']}, end {report['load_average_end']}")

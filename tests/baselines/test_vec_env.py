@@ -84,6 +84,10 @@ def test_batched_track_env_equals_dummy_through_shifts_and_budgets():
                                   dummy.env_method("settings_to_action", 1.0, 0.3))
     batched.set_attr("split", "test", indices=1)  # set where it lives, the inner env, as workers=2 sets it
     assert batched.venv.venv.envs[1].unwrapped.split == "test" and batched.get_attr("split") == ["train", "test"]
+    from odv_env.tracks import TrackEnv  # its sub-envs are TrackEnv wrappers, as DummyVecEnv's are (inside Monitor)
+
+    assert batched.env_is_wrapped(TrackEnv) == dummy.env_is_wrapped(TrackEnv) == [True, True]
+    assert batched.env_is_wrapped(gym.ObservationWrapper, indices=[1]) == [False]
     batched.close()
     dummy.close()
 
