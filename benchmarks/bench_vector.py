@@ -11,7 +11,9 @@ compare across runs; the script prints the load average too).
           N = 2 with the batch kernel's old form (each pass on views of the batch arrays, whose
           state rows share cache lines: false sharing), to show what its per-pass copies buy; and
           N = 2 as SB3's ``SubprocVecEnv`` (``--vec-env subproc``, what training compares with) and
-          N = 2 batched on one numba thread (what the batched form costs a sub-env).
+          N = 2 batched on one numba thread (what the batched form costs a sub-env). Then single,
+          batched N = 2 and subproc N = 2 again on the kwargs SAC and PPO train on
+          (``TrainConfig``'s ``env_kwargs``: ``train`` paths of different lengths), the training rows' guide.
   ZPATH   ``ODV-ZPath-v0``: one single env against the batched env with N = 64 (every period of
           the 64 in one jitted call); goal >= 3x.
   TRACK   ``ODV-ZPathILCTrack-v0`` on the shipped learned tuners' training kwargs (variant
@@ -32,7 +34,7 @@ compare across runs; the script prints the load average too).
           how much faster than subproc's batched would have to collect for training to reach the
           goal's 1.5 x (Amdahl's law, ``needed_speedup``, with batched's own learning time), next
           to the ratio the env sections measured for the batched env against subproc's at the
-          run's N (random actions and, for ``ODV-ZPathILC-v0``, its default kwargs there, so a guide).
+          run's N on the run's env kwargs (random actions there, so a guide).
 
   KERNEL  ``odv_env.simulate_batch`` (8 passes a call, with its packing and noise drawing) on 2
           numba threads against 1: how far the batched passes scale on this machine's two cores
@@ -283,13 +285,23 @@ def train_rate(run: str, vec_env: str, steps: int) -> tuple[float, float, float]
     return whole, (n1 - n0) / (t1 - t0), clock.collecting / (t1 - t0)
 
 
+def _finite(value):
+    """``value`` with every non-finite float as None (JSON has no inf: an unreachable need is null)."""
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    return None if isinstance(value, float) and not math.isfinite(value) else value
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=3.0)
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--train-steps", type=int, default=2048)
-    parser.add_argument("--skip-train", action="store_true")
-    parser.add_argument("--train-only", action="store_true", help="only the SB3 training rates")
+    only = parser.add_mutually_exclusive_group()
+    only.add_argument("--skip-train", action="store_true", help="only the environments' rates")
+    only.add_argument("--train-only", action="store_true", help="only the SB3 training rates")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     report: dict = {"load_average_start": os.getloadavg(), "cores": len(os.sched_getaffinity(0))}
@@ -323,6 +335,18 @@ def main(argv: list[str] | None = None) -> int:
         report["env_x_subproc"] = ilc["batched_2"]["x_single"] / ilc["subproc_2"]["x_single"]
         say(f"so at N = 2 the batched env runs {report['env_x_subproc']:.2f} x subproc's env, and "
             f"{ilc['batched_2']['x_single'] / ilc['onethread_2']['x_single']:.2f} x itself on one thread")
+        from baselines.train import TrainConfig
+
+        kw = TrainConfig(algo=TRAINING["sac"][0]).env_kwargs  # what SAC and PPO train on: train paths of different lengths
+        meters = {"single": Meter(ILC, None, 1.0, **kw), "batched_2": Meter(ILC, 2, 1.0, **kw),
+                  "subproc_2": SubprocMeter(ILC, 2, 1.0, **kw)}
+        ilc_train = interleaved(meters, args.seconds / 3, rounds)
+        for meter in meters.values():
+            meter.env.close()
+        report["ilc_train"] = ilc_train
+        say(f"ODV-ZPathILC-v0 on the training kwargs ({kw}) single env: {ilc_train['single']['steps_per_s']:.1f} "
+            f"steps/s; batched N=2: {ilc_train['batched_2']['x_single']:.2f} x, SB3 SubprocVecEnv N=2: "
+            f"{ilc_train['subproc_2']['x_single']:.2f} x")
         kw = track_kwargs()
         meters = {"single": Meter(TRACK, None, 1.0, **kw), **{f"batched_{n}": Meter(TRACK, n, 1.0, **kw) for n in (4, 16)},
                   "subproc_4": SubprocMeter(TRACK, 4, 1.0, **kw)}
@@ -370,7 +394,7 @@ def main(argv: list[str] | None = None) -> int:
                      + (f"{needed:.2f} x as fast as subproc's" if math.isfinite(needed) else "to take no time at all")
                      + " (batched's learning time as measured)")
             section, batched, subproc = ("track", "batched_4", "subproc_4") if run == "ppo_track" else (
-                "ilc", "batched_2", "subproc_2")  # the env of this run at its shipped N
+                "ilc_train", "batched_2", "subproc_2")  # the env of this run, on its kwargs, at its shipped N
             if section in report:
                 env_x = report[section][batched]["x_single"] / report[section][subproc]["x_single"]
                 line += f" (measured above: {env_x:.2f} x)"
@@ -378,7 +402,7 @@ def main(argv: list[str] | None = None) -> int:
     report["load_average_end"] = os.getloadavg()
     say(f"load average (1, 5, 15 min): start {report['load_average_start']}, end {report['load_average_end']}")
     if args.json:
-        print(json.dumps(report, indent=2))
+        print(json.dumps(_finite(report), indent=2, allow_nan=False))
     return 0
 
 

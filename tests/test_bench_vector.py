@@ -28,3 +28,19 @@ def test_needed_speedup_is_amdahls_law_backwards():
     # batched learning faster than the reference's asks less of collecting
     assert bench_vector.needed_speedup(1.0, 0.7, 0.2, 1.5) < bench_vector.needed_speedup(1.0, 0.7, 0.3, 1.5)
     assert bench_vector.needed_speedup(1.0, 0.3, 0.7, 1.5) == math.inf
+
+
+def test_the_json_report_has_no_infinities():
+    report = {"need": math.inf, "rows": [1.0, math.nan, {"x": -math.inf}], "ok": 2}
+    assert bench_vector._finite(report) == {"need": None, "rows": [1.0, None, {"x": None}], "ok": 2}
+
+
+@pytest.mark.slow
+def test_every_env_section_runs_and_reports(capsys):
+    # the whole script but training, in short windows: every meter builds, steps and closes
+    assert bench_vector.main(["--seconds", "0.3", "--repeats", "1", "--skip-train", "--json"]) == 0
+    import json
+
+    report = json.loads(capsys.readouterr().out)
+    assert {"kernel", "ilc", "ilc_train", "track", "zpath"} <= set(report)
+    assert all(row["steps_per_s"] > 0 for row in report["ilc_train"].values())
