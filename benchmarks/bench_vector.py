@@ -94,7 +94,8 @@ class Meter:
     A step is a transition: the single env's resets are not counted, and neither is a vector env's
     step of a sub-env that autoresets on it (Gymnasium's next-step autoreset: that sub-env resets and
     ignores its action). Counting those as steps made the batched ``ODV-ZPathILC-v0`` read 11/10 of
-    its rate against the single env (10-trial episodes; before 2026-12-15's fifth session)."""
+    its rate against the single env (episodes of 10 updates, none diverging in these runs; before
+    2026-12-15's fifth session)."""
 
     autoresets = True  # next-step autoreset (Gymnasium); SB3 vector envs reset within the step
 
@@ -390,6 +391,9 @@ def main(argv: list[str] | None = None) -> int:
             needed = needed_speedup(1.0 / steady["subproc"], share["subproc"] / steady["subproc"],
                                     (1.0 - share["batched"]) / steady["batched"], GOAL_X_SUBPROC)
             report["train"][run]["env_needed_x_subproc"] = needed
+            learning = ((1.0 - share["batched"]) / steady["batched"]) / ((1.0 - share["subproc"]) / steady["subproc"])
+            report["train"][run]["learning_batched_x_subproc"] = learning
+            line += f"; learning takes batched {learning:.2f} x subproc's time a step"
             line += (f"; so {GOAL_X_SUBPROC} x subproc's training rate needs collecting "
                      + (f"{needed:.2f} x as fast as subproc's" if math.isfinite(needed) else "to take no time at all")
                      + " (batched's learning time as measured)")
