@@ -11,11 +11,14 @@ import numpy as np
 import pytest
 
 
+BENCHMARKS = str(Path(__file__).resolve().parents[1] / "benchmarks")
+
+
 def _import_bench_vector():
     """The script as a module, leaving this process as it was: importing it pins BLAS/OpenMP threads
     (environment variables) and it lives outside the packages (sys.path)."""
     environ, path = dict(os.environ), list(sys.path)
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    sys.path.insert(0, BENCHMARKS)
     try:
         import bench_vector
     finally:
@@ -96,8 +99,9 @@ def test_the_json_report_has_no_infinities():
 
 
 @pytest.mark.slow
-def test_every_env_section_runs_and_reports(capsys):
+def test_every_env_section_runs_and_reports(capsys, monkeypatch):
     # the whole script but training, in short windows: every meter builds, steps and closes
+    monkeypatch.syspath_prepend(BENCHMARKS)  # its old-kernel meter imports bench_simulator, as a script would
     assert bench_vector.main(["--seconds", "0.3", "--repeats", "1", "--skip-train", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert {"kernel", "ilc", "ilc_train", "track", "zpath"} <= set(report)
