@@ -129,6 +129,9 @@ class Meter:
         self.resetting = np.logical_or(terminated, truncated)
         return transitions
 
+    def close(self) -> None:
+        self.env.close()  # a worker env's processes
+
     def window(self, seconds: float) -> float:
         start, steps, transitions = time.perf_counter(), 0, 0
         while True:
@@ -203,7 +206,7 @@ def interleaved(meters: dict[str, Meter], seconds: float, rounds: int) -> dict[s
     """Every meter measured in each of ``rounds`` rounds (after one warm-up round), in turn and in
     reversed order every other round, so a change in the machine's speed during the run hits them
     all alike; per meter the median rate and the median of its per-round ratios to the meter named
-    "single"."""
+    "single". The meters are closed at the end."""
     rates: dict[str, list[float]] = {name: [] for name in meters}
     names = list(meters)
     for r in range(rounds + 1):
@@ -211,6 +214,8 @@ def interleaved(meters: dict[str, Meter], seconds: float, rounds: int) -> dict[s
             rate = meters[name].window(seconds / 4 if r == 0 else seconds)
             if r:
                 rates[name].append(rate)
+    for meter in meters.values():
+        meter.close()
     return {name: {"steps_per_s": float(np.median(v)),
                    "x_single": float(np.median(np.divide(v, rates["single"])))} for name, v in rates.items()}
 
@@ -321,8 +326,6 @@ def main(argv: list[str] | None = None) -> int:
                   "oldkernel_2": OldKernelMeter(ILC, 2, 1.0), "subproc_2": SubprocMeter(ILC, 2, 1.0),
                   "onethread_2": Meter(ILC, 2, 1.0, num_threads=1)}
         ilc = interleaved(meters, args.seconds / 3, rounds)
-        for meter in meters.values():
-            meter.env.close()  # the workers' processes
         report["ilc"] = ilc
         say(f"ODV-ZPathILC-v0 single env: {ilc['single']['steps_per_s']:.1f} steps/s")
         for name, row in ilc.items():
@@ -342,8 +345,6 @@ def main(argv: list[str] | None = None) -> int:
         meters = {"single": Meter(ILC, None, 1.0, **kw), "batched_2": Meter(ILC, 2, 1.0, **kw),
                   "subproc_2": SubprocMeter(ILC, 2, 1.0, **kw)}
         ilc_train = interleaved(meters, args.seconds / 3, rounds)
-        for meter in meters.values():
-            meter.env.close()
         report["ilc_train"] = ilc_train
         say(f"ODV-ZPathILC-v0 on the training kwargs ({kw}) single env: {ilc_train['single']['steps_per_s']:.1f} "
             f"steps/s; batched N=2: {ilc_train['batched_2']['x_single']:.2f} x, SB3 SubprocVecEnv N=2: "
@@ -352,8 +353,6 @@ def main(argv: list[str] | None = None) -> int:
         meters = {"single": Meter(TRACK, None, 1.0, **kw), **{f"batched_{n}": Meter(TRACK, n, 1.0, **kw) for n in (4, 16)},
                   "subproc_4": SubprocMeter(TRACK, 4, 1.0, **kw)}
         track = interleaved(meters, args.seconds / 3, rounds)
-        for meter in meters.values():
-            meter.env.close()
         report["track"] = track
         say(f"{TRACK} (training variant 'shared': random train paths of different lengths) single env: "
             f"{track['single']['steps_per_s']:.1f} steps/s; "

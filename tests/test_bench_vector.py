@@ -39,7 +39,7 @@ def test_meters_count_transitions_not_resets():
     assert [batched.step() for _ in range(8)] == [2, 2, 2, 0, 2, 2, 2, 0]
     assert sum(single.step() for _ in range(8)) == 8 and single.env.unwrapped.iteration == 2  # reset after step 6
     for meter in (single, batched):
-        meter.env.close()
+        meter.close()
 
 
 def test_per_period_env_counts_transitions_too():
@@ -47,7 +47,7 @@ def test_per_period_env_counts_transitions_too():
     counts = [meter.step() for _ in range(3002)]
     # a 3001-period pass: 3001 transitions a sub-env, then one step that only resets both
     assert counts[:3001] == [2] * 3001 and counts[3001] == 0
-    meter.env.close()
+    meter.close()
 
 
 def test_sb3_vector_envs_count_every_step(monkeypatch):
@@ -63,7 +63,7 @@ def test_sb3_vector_envs_count_every_step(monkeypatch):
 
     meter = DummyMeter()
     assert [meter.step() for _ in range(8)] == [2] * 8
-    meter.env.close()
+    meter.close()
 
 
 def test_needed_speedup_is_amdahls_law_backwards():
