@@ -159,6 +159,7 @@ class PassStepper:
         self._out["wheel_speed"] = np.empty((n, nw))
         self._out["saturation"] = np.empty(n, dtype=np.uint8)
         self.k = 0
+        self._borrowed = False  # running on another owner's arrays (use_arrays)
 
     @property
     def n(self) -> int:
@@ -195,6 +196,7 @@ class PassStepper:
 
         For the batched per-period environment: it keeps every sub-environment's pass in rows of
         shared padded arrays, so that one jitted call steps them all; `arrays` are views of those.
+        From then on `result()` returns copies: the owner reuses the rows for its next pass.
         """
         mine = self.kernel_arrays()
         for name, src, dst in zip(KernelArrays._fields, mine, arrays):
@@ -206,6 +208,7 @@ class PassStepper:
         for name, arr in zip(("true_pose", "pose", "error", "u_fb", "command", "wheel_angle", "wheel_speed",
                               "saturation"), arrays[9:]):
             self._out[name] = arr
+        self._borrowed = True
 
     def step(self, u_ff_k: Sequence[float] | np.ndarray) -> dict[str, np.ndarray]:
         """Run one control period with feedforward u_ff_k; return that period's signals."""
@@ -220,13 +223,16 @@ class PassStepper:
         return {name: arr[k] for name, arr in self._out.items()}
 
     def result(self) -> PassResult:
+        """The pass so far: views of this stepper's arrays, or copies when it runs on borrowed ones
+        (`use_arrays`), which their owner overwrites with a later pass."""
         k = self.k
         o = self._out
-        return PassResult(t=np.asarray(self.trajectory.t)[:k], reference=self.reference[:k],
-                          pose=o["pose"][:k], true_pose=o["true_pose"][:k], error=o["error"][:k],
-                          u_fb=o["u_fb"][:k], u_ff=self.u_ff[:k], command=o["command"][:k],
-                          wheel_angle=o["wheel_angle"][:k], wheel_speed=o["wheel_speed"][:k],
-                          saturation=o["saturation"][:k])
+        cut = (lambda a: a[:k].copy()) if self._borrowed else (lambda a: a[:k])
+        return PassResult(t=np.asarray(self.trajectory.t)[:k], reference=cut(self.reference),
+                          pose=cut(o["pose"]), true_pose=cut(o["true_pose"]), error=cut(o["error"]),
+                          u_fb=cut(o["u_fb"]), u_ff=cut(self.u_ff), command=cut(o["command"]),
+                          wheel_angle=cut(o["wheel_angle"]), wheel_speed=cut(o["wheel_speed"]),
+                          saturation=cut(o["saturation"]))
 
 
 def simulate_pass(trajectory: TrajectoryLike, u_ff: np.ndarray | None = None, config: SimConfig | None = None,

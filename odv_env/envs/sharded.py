@@ -42,7 +42,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import CloudpickleWrapper, batch_space
 
 from .vector import ZPathILCVectorEnv
-from .vector_args import _action_rows, _check_count, _reset_mask, _seeds
+from .vector_args import _action_rows, _check_count, _check_started, _reset_mask, _seeds
 
 __all__ = ["ShardedILCVectorEnv"]
 
@@ -182,6 +182,7 @@ class ShardedILCVectorEnv(VectorEnv):
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         seeds = _seeds(seed, self.num_envs)
         options, mask = _reset_mask(options, self.num_envs)
+        _check_started(mask, self._started)
         payloads = []
         for start, stop in self._shards:
             part = dict(options) if options is not None else None
@@ -189,11 +190,13 @@ class ShardedILCVectorEnv(VectorEnv):
                 part = {**(part or {}), "reset_mask": mask[start:stop].copy()} if mask[start:stop].any() else None
             payloads.append((seeds[start:stop], part, mask is None or bool(mask[start:stop].any())))
         answers, error = self._exchange("reset", payloads)
-        for (start, _), answer in zip(self._shards, answers):  # what the shards that answered did
-            for i, _info in answer[1] if answer is not None else ():
-                self._started[start + i], self._autoreset[start + i] = True, False
-        if error is not None:
+        if error is not None:  # a shard reset the rows before the failing one: ask every shard what it did
+            for (start, stop), (started, autoreset) in zip(self._shards, self._gather("flags")):
+                self._started[start:stop], self._autoreset[start:stop] = started, autoreset
             raise error
+        for (start, _), answer in zip(self._shards, answers):
+            for i, _info in answer[1]:
+                self._started[start + i], self._autoreset[start + i] = True, False
         infos: dict[str, Any] = {}
         for (start, _), (_, rows) in zip(self._shards, answers):
             for i, info in rows:
@@ -336,6 +339,8 @@ def _answer(env: ZPathILCVectorEnv, command: str, payload: Any) -> Any:
         infos = env._advance(env._check(payload))
         return (env._observations.copy(), env._rewards.copy(), env._terminations.copy(), env._truncations.copy(),
                 infos)
+    if command == "flags":
+        return env._flags()
     if command == "render":
         return env.render()
     if command == "call":

@@ -46,6 +46,15 @@ def _reset_mask(options: dict[str, Any] | None, n: int) -> tuple[dict[str, Any] 
     return options, mask
 
 
+def _check_started(mask: np.ndarray | None, started: np.ndarray) -> None:
+    """A masked reset may leave out only sub-environments that were reset before (their rows would
+    have nothing to step): ValueError before anything is reset."""
+    if mask is not None and not np.all(mask | started):
+        never = np.flatnonzero(~(mask | started)).tolist()
+        raise ValueError(f"options['reset_mask'] leaves out sub-environments {never}, which were never reset: "
+                         "call reset() without a mask first")
+
+
 def _action_rows(space: Any, actions: Any, n: int) -> list[Any]:
     """One action per sub-environment from a batch of them (the batched ``space``)."""
     rows = list(iterate(space, actions))
