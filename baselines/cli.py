@@ -145,6 +145,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     tuner = tuners.make_tuner(args.tuner, best, trust_pickle=args.trust_pickle)
     _log(f"evaluate: {tuner.name} on {args.split}, {args.episodes} episodes, seed {args.seed}")
     factory = evaluate.env_factory(args.env) if args.env else None
+    evaluate.check_trained_here(tuner, factory)
     split = args.split if factory is None else "custom"
     with progress(args.episodes, f"evaluate {tuner.name}: episodes", _show_progress(args)) as bar:
         episodes = evaluate.evaluate(tuner, split, args.episodes, args.seed, args.iterations, factory,
@@ -208,11 +209,11 @@ def cmd_tune_rules(args: argparse.Namespace) -> int:
     from . import tuning
 
     out = Path(args.out)
-    if args.overwrite and out.exists():
-        out.unlink()
+    check_writable(out.parent)  # an unwritable --out is an error before any work
     tracks = tuple(args.tracks.split(",")) if args.tracks else tuning.TUNED_TRACKS
     families = tuple(args.families.split(",")) if args.families else None
-    document = tuning.tune_rules(tracks, families, out=out, log=_log, show_progress=_show_progress(args))
+    document = tuning.tune_rules(tracks, families, out=out, log=_log, show_progress=_show_progress(args),
+                                 overwrite=args.overwrite)  # the old cache stays until the first family is tuned
     _emit(args, document, f"tuned {len(document['results'])} rule(s) -> {out}")
     return 0
 

@@ -115,10 +115,20 @@ def _make_env(split: str, scenario: int, iterations: int, kwargs: dict[str, Any]
                     **kwargs)
 
 
+def check_trained_here(tuner: Tuner, factory: EnvFactory | None) -> None:
+    """ValueError for a learned tuner trained on another environment than the one its episodes
+    would run on (``ENV_ID``; another plant, ``factory``, is the caller's to vouch for)."""
+    trained_on = getattr(tuner, "env_id", ENV_ID)
+    if factory is None and trained_on != ENV_ID:
+        raise ValueError(f"{tuner.name} was trained on {trained_on}, where its actions mean other settings than on "
+                         f"{ENV_ID}: evaluate it on its tracks (`odv-ilc benchmark --policies FOLDER`)")
+
+
 def run_episode(tuner: Tuner, split: str, scenario: int, seed: int, iterations: int = ITERATIONS,
                 env_kwargs: dict[str, Any] | None = None, factory: EnvFactory | None = None) -> Episode:
     """Play one episode of the trial-to-trial environment with `tuner` choosing every update
     (`ODV-ZPathILC-v0` on scenario `scenario` of `split`, or the environment `factory` makes)."""
+    check_trained_here(tuner, factory)
     kwargs = {**tuner.env_kwargs, **(env_kwargs or {})}
     env = _make_env(split, scenario, iterations, kwargs, factory)
     try:

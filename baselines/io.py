@@ -65,7 +65,10 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
 @contextmanager
 def atomic_folder(path: str | os.PathLike) -> Iterator[Path]:
     """Yield an empty temporary folder beside `path`; on success it becomes `path` (an older `path`
-    is replaced), on error it is removed. Readers see the whole folder or none of it."""
+    is replaced), on error it is removed. Readers see the whole folder or none of it: an older
+    `path` is renamed aside before the new one takes its name (a folder cannot be replaced by
+    one rename), and put back if the second rename fails; a process killed between the two leaves
+    no `path` rather than a mixed one."""
     target = Path(path)
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
@@ -75,12 +78,21 @@ def atomic_folder(path: str | os.PathLike) -> Iterator[Path]:
     try:
         yield tmp
         os.chmod(tmp, 0o777 & ~_umask())
+        old = None
         if target.exists():
-            shutil.rmtree(target)  # a folder cannot be replaced by rename: remove the stale one first
-        os.replace(tmp, target)
+            old = Path(tempfile.mkdtemp(dir=target.parent, prefix=_temp_prefix(target), suffix=f".{TEMP_TAG}"))
+            os.replace(target, old)  # onto the empty folder mkdtemp made: one rename
+        try:
+            os.replace(tmp, target)
+        except BaseException:
+            if old is not None:
+                os.replace(old, target)  # the older one back
+            raise
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
 
 
 def _umask() -> int:

@@ -149,8 +149,13 @@ def _decode(value: Any, where: str) -> Any:
 
 
 def _resolve_class(name: str, where: str) -> type:
-    """A class by `module:qualname`, only from `CLASS_MODULES` (importing a library module runs
-    only that library's own code)."""
+    """A class by `module:qualname`: a torch module (activation, feature extractor) or optimiser
+    defined in that very module of `CLASS_MODULES` (importing a library module runs only that
+    library's own code). Nothing else: a qualname that walks through the module's attributes to
+    another module (``torch.nn.functional:np.f2py.subprocess.Popen``) names a class the policy's
+    constructor would call with arguments from the file."""
+    import torch
+
     module_name, _, qualname = name.partition(":")
     if not module_name.startswith(CLASS_MODULES) or not qualname:
         raise ValueError(f"{where}: class {name!r} is not from {CLASS_MODULES}")
@@ -160,8 +165,9 @@ def _resolve_class(name: str, where: str) -> type:
             obj = getattr(obj, part)
     except (ImportError, AttributeError):
         raise ValueError(f"{where}: no class {name!r}") from None
-    if not isinstance(obj, type):
-        raise ValueError(f"{where}: {name!r} is not a class")
+    if not (isinstance(obj, type) and issubclass(obj, (torch.nn.Module, torch.optim.Optimizer))
+            and obj.__module__ == module_name and obj.__qualname__ == qualname):
+        raise ValueError(f"{where}: {name!r} is not a torch module or optimiser class defined in {module_name}")
     return obj
 
 
@@ -274,12 +280,20 @@ def build_policy(document: dict[str, Any], where: str) -> Any:
     alias = document.get("policy")
     if alias not in algos[algo].policy_aliases:
         raise PolicyFormatError(f"{where}: {algo} has no policy {alias!r} ({sorted(algos[algo].policy_aliases)})")
+    from gymnasium import spaces
+
     try:
         parameters = _decode(document.get("parameters", {}), "parameters")
+        if not isinstance(parameters, dict):
+            raise ValueError(f"parameters must be an object, got {type(parameters).__name__}")
+        for key in ("observation_space", "action_space"):
+            if not isinstance(parameters.get(key), spaces.Box):
+                raise ValueError(f"parameters.{key} must be a Box, got {parameters.get(key)!r:.80}")
         policy_cls = algos[algo].policy_aliases[alias]
         policy = policy_cls(**parameters, lr_schedule=policy_cls._dummy_schedule)
-    except (TypeError, ValueError, KeyError) as exc:
-        raise PolicyFormatError(f"{where}: cannot rebuild the {algo} policy ({exc})") from None
+    except (TypeError, ValueError, KeyError, RuntimeError, MemoryError) as exc:  # RuntimeError: torch's, e.g. a layer too big
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise PolicyFormatError(f"{where}: cannot rebuild the {algo} policy ({first})") from None
     return policy
 
 

@@ -290,6 +290,9 @@ def _callbacks(config: TrainConfig, out: Path, eval_env: Any, start_steps: int) 
                               n_eval_episodes=config.n_eval_episodes,
                               eval_freq=max(config.eval_freq // config.n_envs, 1), deterministic=True,
                               best_model_save_path=None, log_path=None, verbose=0)
+    earlier = eval_history(out, start_steps)
+    if earlier:  # a resumed run: best/ holds the best of the evaluations before, which a worse one must not replace
+        evaluation.best_mean_reward = max(float(e.get("best_mean_reward", -np.inf)) for e in earlier)
     return [Checkpoint(), evaluation]
 
 
@@ -309,7 +312,7 @@ def _restore(out: Path, build: Any) -> tuple[Any, Path]:
     for folder in folders:
         try:
             state = training_state.read_training_state(folder)
-            model = build(state["normalizer"])
+            model = build(state["normalizer"], restoring=True)
             training_state.restore_training_state(model, state)
         except (policy_io.PolicyFormatError, ValueError) as exc:
             problems.append(f"{folder}: {exc}")
@@ -373,8 +376,11 @@ def _train(config: TrainConfig, resume: bool, progress_bar: bool, callbacks: Seq
             eval_env = VecNormalize(eval_env, training=False, norm_reward=False,
                                     **{k: v for k, v in normalize.items() if k != "norm_reward"})
 
-        def build(normalizer_state: dict[str, Any] | None) -> Any:
+        def build(normalizer_state: dict[str, Any] | None, restoring: bool = False) -> Any:
             venv = raw_venv
+            if normalize is not None and restoring and normalizer_state is None:  # fresh statistics would be another run
+                raise policy_io.PolicyFormatError(f"no {policy_io.NORMALIZER_JSON}, though the run normalises its "
+                                                  "observations: an incomplete checkpoint")
             if normalize is not None:
                 venv = (policy_io.wrap_with_normalizer(raw_venv, normalizer_state) if normalizer_state is not None
                         else VecNormalize(raw_venv, **normalize))

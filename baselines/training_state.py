@@ -117,6 +117,9 @@ def restore_training_state(model: Any, state: dict[str, Any]) -> None:
 
 
 def _restore_replay(buffer: Any, data: dict[str, np.ndarray], where: Path) -> None:
+    missing = [name for name in ("pos", "full") if name not in data or data[name].shape != ()]
+    if missing:
+        raise PolicyFormatError(f"{where}: no scalar {' or '.join(missing)}: not a replay buffer this code wrote")
     pos, full = int(data["pos"]), bool(data["full"])
     filled = buffer.buffer_size if full else pos
     if not 0 <= pos <= buffer.buffer_size:

@@ -81,6 +81,8 @@ class PolicyTuner:
     normalizer: Any = None
     """The run's `VecNormalize` (its statistics, frozen), or None when it trained without one."""
     env_kwargs: dict[str, Any] = field(default_factory=dict)
+    env_id: str = "ODV-ZPathILC-v0"
+    """The environment it was trained on: its actions mean settings only there."""
 
     def reset(self) -> None:
         pass
@@ -114,7 +116,7 @@ class PolicyTuner:
                                        f"{policy_io.POLICY_WEIGHTS}, as `odv-ilc train` writes them)", str(path))
         else:
             raise FileNotFoundError(2, f"no trained policy at {path}", str(path))
-        return cls(name or f"rl-{loaded.algo}", loaded.policy, loaded.normalizer, dict(loaded.env_kwargs))
+        return cls(name or f"rl-{loaded.algo}", loaded.policy, loaded.normalizer, dict(loaded.env_kwargs), loaded.env_id)
 
 
 def paper_rule() -> ilc.Schedule:

@@ -138,11 +138,19 @@ def tune_norm_optimal(log: Callable[[str], Any] | None = None) -> dict[str, Any]
 
 def tune_rules(tracks: tuple[str, ...] = TUNED_TRACKS, families: tuple[str, ...] | None = None,
                out: Path | None = CACHE, log: Callable[[str], Any] | None = None,
-               show_progress: bool = False) -> dict[str, Any]:
-    """Tune every family on every track (test sealed throughout); write the cache. ``show_progress``:
+               show_progress: bool = False, overwrite: bool = False) -> dict[str, Any]:
+    """Tune every family on every track (test sealed throughout); write the cache after each
+    family. Without ``overwrite`` the searches of a cache with the same key are kept (a resumed
+    run); with it, all run again (the old file is replaced, not deleted first). ``show_progress``:
     a bar of the (track, family) searches on stderr."""
-    families = tuple(FAMILIES) if families is None else families
-    previous = read_json(out, "tuned rules") if out is not None and Path(out).exists() else {}
+    families = tuple(FAMILIES) if families is None else tuple(families)
+    unknown = [t for t in tracks if t not in TUNED_TRACKS] + [f for f in families if f not in FAMILIES]
+    if unknown:
+        raise ValueError(f"tune-rules: unknown track or family {unknown} (tracks {list(TUNED_TRACKS)}, "
+                         f"families {list(FAMILIES)})")
+    previous = read_json(out, "tuned rules") if out is not None and Path(out).exists() and not overwrite else {}
+    if not isinstance(previous, dict):
+        raise ValueError(f"{out}: not a tuned-rules cache (a JSON object with key and results)")
     results = dict(previous.get("results", {})) if previous.get("key") == search_key() else {}
     todo = [(track, family) for track in tracks for family in families
             if f"{track}/{family}" not in results and (family != "norm-optimal" or track == "short")]

@@ -188,3 +188,29 @@ def test_debug_shows_the_traceback(tmp_path):
         cli.main(["--debug", "evaluate", "--tuner", str(missing)])
     with pytest.raises(FileNotFoundError):
         cli.main(["evaluate", "--tuner", str(missing), "--debug"])
+
+
+def test_evaluate_names_the_env_a_shipped_track_policy_was_trained_on(capsys):
+    # the shipped policies act on the track env (their action 0 is its centre): on ODV-ZPathILC-v0
+    # they would mean other settings, so evaluate refuses them before any episode
+    policy = Path(__file__).parents[2] / "baselines" / "policies" / "ppo-shared" / "seed0"
+    assert cli.main(["evaluate", "--tuner", str(policy), "--episodes", "1", "--iterations", "2"]) == 2
+    line = _one_error_line(capsys.readouterr().err, "evaluate")
+    assert "trained on ODV-ZPathILCTrack-v0" in line and "--policies" in line
+
+
+def test_tune_rules_checks_its_arguments_before_touching_the_cache(tmp_path, capsys):
+    cache = tmp_path / "cache.json"
+    cache.write_text('{"results": {}}')
+    for bad in (["--families", "nope"], ["--tracks", "nowhere"]):
+        assert cli.main(["tune-rules", "--out", str(cache), "--overwrite", *bad]) == 2
+        line = _one_error_line(capsys.readouterr().err, "tune-rules")
+        assert bad[1] in line and "unknown track or family" in line
+        assert cache.read_text() == '{"results": {}}'  # --overwrite replaces the cache, never deletes it first
+    cache.write_text("[1, 2]")
+    assert cli.main(["tune-rules", "--out", str(cache), "--families", "constant", "--tracks", "short"]) == 2
+    assert "not a tuned-rules cache" in _one_error_line(capsys.readouterr().err, "tune-rules")
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    assert cli.main(["tune-rules", "--out", str(blocker / "t.json"), "--families", "constant"]) == 2
+    assert str(blocker) in _one_error_line(capsys.readouterr().err, "tune-rules")

@@ -207,3 +207,59 @@ def test_ctrl_c_with_subprocess_envs_saves_a_checkpoint_and_exits_130_without_a_
     code = cli.main(["train", "--out", str(out), "--resume", "--vec-env", "dummy", "--total-timesteps",
                      str(steps + 32), "--no-progress"])
     assert code == 0 and json.loads((out / "summary.json").read_text())["resumed_from"] == steps
+
+
+def test_a_checkpoint_without_its_statistics_or_with_a_damaged_replay_buffer_is_not_resumed(tmp_path):
+    import numpy as np
+
+    out = tmp_path / "run"
+    train.train(_config(out, total=96, algo="sac"), progress_bar=False)
+    older, newest = train.checkpoint_folders(out)[::-1]
+    (newest / "vecnormalize.json").unlink()  # fresh statistics would make it another run
+    with np.load(older / "replay_buffer.npz") as data:
+        arrays = {name: data[name] for name in data.files if name != "pos"}
+    np.savez(older / "replay_buffer.npz", **arrays)
+    with pytest.raises(train.RunFolderError, match="no readable checkpoint") as caught:
+        train.train(_config(out, total=128, algo="sac"), resume=True, progress_bar=False)
+    assert "vecnormalize.json, though the run normalises" in str(caught.value)
+    assert "no scalar pos" in str(caught.value)
+
+
+def test_a_resumed_run_keeps_its_best_policy_against_worse_evaluations(tmp_path):
+    from dataclasses import replace
+
+    out = tmp_path / "run"
+    config = replace(_config(out, total=32, algo="sac"), eval_freq=16, checkpoint_freq=32)
+    train.train(config, progress_bar=False)
+    history = json.loads((out / "eval.json").read_text())
+    history[-1]["best_mean_reward"] = 1e9  # as if the best so far were unbeatable
+    (out / "eval.json").write_text(json.dumps(history))
+    best = _snapshot(out / "best")
+    train.train(replace(config, total_timesteps=64), resume=True, progress_bar=False)
+    later = json.loads((out / "eval.json").read_text())[len(history):]
+    assert later and all(e["best_mean_reward"] == 1e9 for e in later)
+    assert _snapshot(out / "best") == best  # no worse evaluation replaced best/
+
+
+def test_replacing_a_folder_never_leaves_a_mixed_one(tmp_path, monkeypatch):
+    target = tmp_path / "best"
+    with io.atomic_folder(target) as tmp:
+        (tmp / "a.json").write_text("old")
+        (tmp / "b.pt").write_text("old")
+    real_replace, calls = os.replace, []
+
+    def replace(src, dst):  # the new folder's rename fails after the old one was moved aside
+        calls.append((src, dst))
+        if len(calls) == 2:
+            raise OSError("disk gone")
+        real_replace(src, dst)
+
+    monkeypatch.setattr(io.os, "replace", replace)
+    with pytest.raises(OSError, match="disk gone"), io.atomic_folder(target) as tmp:
+        (tmp / "a.json").write_text("new")
+    assert {p.name: p.read_text() for p in target.iterdir()} == {"a.json": "old", "b.pt": "old"}
+    monkeypatch.setattr(io.os, "replace", real_replace)
+    with io.atomic_folder(target) as tmp:
+        (tmp / "a.json").write_text("new")
+    assert {p.name: p.read_text() for p in target.iterdir()} == {"a.json": "new"}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["best"]  # nothing left beside it

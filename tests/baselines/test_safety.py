@@ -109,6 +109,32 @@ def test_policy_json_names_only_classes_of_torch_and_stable_baselines3(tmp_path,
         tuners.PolicyTuner.load(run)
 
 
+@pytest.mark.parametrize("name", ["torch.nn.functional:np.f2py.subprocess.Popen", "stable_baselines3.common.save_util:io.FileIO",
+                                  "torch.nn.modules:activation.Tanh", "stable_baselines3.common.vec_env:SubprocVecEnv"])
+def test_policy_json_classes_are_torch_modules_or_optimisers_defined_where_named(tmp_path, name):
+    # a qualname walking through a module's attributes reaches any class (Popen ran a shell command,
+    # FileIO truncates a file); a class that is not a module or optimiser has other constructors
+    run = _copy_shipped(tmp_path)
+    marker = tmp_path / "PWNED"
+    document = json.loads((run / "policy.json").read_text())
+    document["parameters"]["features_extractor_class"] = {"__class__": name}
+    document["parameters"]["features_extractor_kwargs"] = {"shell": True}
+    (run / "policy.json").write_text(json.dumps(document))
+    with pytest.raises(policy_io.PolicyFormatError, match="not a torch module or optimiser class defined in"):
+        tuners.PolicyTuner.load(run)
+    assert not marker.exists()
+
+
+@pytest.mark.parametrize("key", ["observation_space", "action_space"])
+def test_policy_json_spaces_must_be_boxes(tmp_path, key):
+    run = _copy_shipped(tmp_path)
+    document = json.loads((run / "policy.json").read_text())
+    document["parameters"][key] = "echo hello"
+    (run / "policy.json").write_text(json.dumps(document))
+    with pytest.raises(policy_io.PolicyFormatError, match=f"parameters.{key} must be a Box"):
+        tuners.PolicyTuner.load(run)
+
+
 def _tiny_sb3_run(folder: Path) -> Path:
     """A genuine stable-baselines3 run folder (model.zip, vecnormalize.pkl), as trained before."""
     from stable_baselines3 import PPO
