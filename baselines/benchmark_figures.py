@@ -51,7 +51,9 @@ def draw(document: dict[str, Any], episodes: Sequence[TrackEpisode], out: Path) 
         matrices = {name: 1.0 - score_matrix(eps) for name, eps in grouped[track].items()}
         with warnings.catch_warnings(), stats.seeded_global_numpy(stats.BOOTSTRAP_SEED):
             warnings.simplefilter("ignore", FutureWarning)
-            profiles, cis = rly.create_performance_profile(matrices, TAUS, reps=reps)
+            # task_bootstrap: scenarios resampled too, as for every interval of the tables (a rule's
+            # one run would otherwise get a band of zero width)
+            profiles, cis = rly.create_performance_profile(matrices, TAUS, reps=reps, task_bootstrap=True)
         for name, profile in profiles.items():
             style = "-" if name != default else "k-"
             line, = ax.plot(TAUS, profile, style, lw=2.2 if name == default else 1.0, label=name)

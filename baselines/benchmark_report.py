@@ -109,11 +109,11 @@ def analyse(raw: dict[str, Any]) -> dict[str, Any]:
     primary = [c for c in comparisons if c["default"]]
     for c, p in zip(primary, stats.holm([c["p_value"] for c in primary])):
         c["p_holm"] = p
-        c["verdict"] = stats.verdict(c["mean_difference"], p)
+        c["verdict"] = stats.verdict(c["mean_difference"], p, c["ci90"])
     others = [c for c in comparisons if not c["default"]]
     for c, p in zip(others, stats.holm([c["p_value"] for c in others])):
         c["p_holm"] = p
-        c["verdict"] = stats.verdict(c["mean_difference"], p)
+        c["verdict"] = stats.verdict(c["mean_difference"], p, c["ci90"])
     document = {"protocol": "docs/benchmark/protocol.md", "rows": rows, "comparisons": comparisons,
                 "goals": goals(rows, primary, raw), "default_variant": raw["default_variant"],
                 "strongest_rule": raw["strongest_rule"], "rules_stale": raw["rules_stale"],

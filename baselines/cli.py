@@ -374,7 +374,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = add("benchmark", help="benchmark v2: every track, tuned rules against learned tuners (rliable statistics)")
     p.add_argument("--quick", action="store_true",
-                   help="every track small: 4 scenarios, 2 seeds per variant, no oracle or norm-optimal (v1 with "
+                   help="every track small: 3 scenarios, 1 seed per variant, no oracle or norm-optimal (v1 with "
                         "--env/--rules-only: 5 test scenarios, 2 paper episodes)")
     p.add_argument("--env", default=None, help=ENV_HELP + "; runs the single-split benchmark (v1): its one split, "
                                                           "custom, has --scenarios episodes")

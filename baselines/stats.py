@@ -9,7 +9,9 @@ A tuner's scores on one track form a matrix of shape (runs, scenarios): one run 
   1 - score: higher is better there), with a bootstrap interval over scenarios;
 
 and, written here: the paired test (Wilcoxon signed-rank on per-scenario differences, Holm over
-the tracks, a practical margin), CVaR(10 %) and the worst case.
+the tracks, a practical margin, and equivalence by the two one-sided tests: the 90 % interval of
+the mean difference inside ±margin), CVaR(10 %) (the same tail share for every row, however many
+episodes it has) and the worst case.
 """
 
 from __future__ import annotations
@@ -21,7 +23,8 @@ from typing import Any, Sequence
 import numpy as np
 
 MARGIN = 0.01
-"""A score difference below this (1 % of the feedback-only σ) is "no difference"."""
+"""A score difference within ±this (1 % of the feedback-only σ) is practically none: "equivalent"
+when the data show it (the 90 % interval inside), "inconclusive" when they cannot tell."""
 REPS = 2000
 ALPHA = 0.05
 BOOTSTRAP_SEED = 20_240
@@ -94,10 +97,16 @@ def probability_of_improvement(x: np.ndarray, y: np.ndarray, reps: int = REPS) -
 
 
 def cvar(values: Sequence[float], share: float = 0.1) -> float:
-    """Mean of the worst ``share`` of the values (the largest scores), at least one value."""
+    """Mean of the worst ``share`` of the values (the largest scores) as a distribution's tail: the
+    worst floor(share n) values in full and the next with the fraction left (so 16 episodes give
+    1.6 of them, not 2: the same 10 % tail as 80), or the worst value when share n < 1."""
     v = np.sort(np.asarray(values, dtype=float))[::-1]
-    k = max(1, int(math.ceil(share * v.size)))
-    return float(np.mean(v[:k]))
+    k = share * v.size
+    if k <= 1.0:
+        return float(v[0])
+    whole = int(math.floor(k))
+    tail = v[:whole].sum() + (k - whole) * (v[whole] if whole < v.size else 0.0)
+    return float(tail / k)
 
 
 def paired(learned: np.ndarray, rule: np.ndarray, reps: int = REPS) -> dict[str, Any]:
@@ -112,8 +121,9 @@ def paired(learned: np.ndarray, rule: np.ndarray, reps: int = REPS) -> dict[str,
         p = 1.0
     else:
         p = float(wilcoxon(diff, zero_method="wilcox", alternative="two-sided").pvalue)
-    return {"mean_difference": float(diff.mean()), "ci95": [float(np.quantile(means, 0.025)),
-                                                           float(np.quantile(means, 0.975))],
+    return {"mean_difference": float(diff.mean()),
+            "ci95": [float(np.quantile(means, 0.025)), float(np.quantile(means, 0.975))],
+            "ci90": [float(np.quantile(means, 0.05)), float(np.quantile(means, 0.95))],
             "p_value": p, "learned_better_share": float(np.mean(diff < 0)), "n": int(diff.size)}
 
 
@@ -129,9 +139,15 @@ def holm(p_values: Sequence[float]) -> list[float]:
     return adjusted.tolist()
 
 
-def verdict(mean_difference: float, p_holm: float, margin: float = MARGIN, alpha: float = ALPHA) -> str:
+def verdict(mean_difference: float, p_holm: float, ci90: Sequence[float], margin: float = MARGIN,
+            alpha: float = ALPHA) -> str:
+    """"learned better" / "learned worse": significant (Holm) and beyond the margin; "equivalent":
+    the 90 % interval of the difference inside ±margin (two one-sided tests at 5 %); otherwise
+    "inconclusive" -- no evidence of a difference is not evidence of none."""
     if p_holm < alpha and mean_difference < -margin:
         return "learned better"
     if p_holm < alpha and mean_difference > margin:
         return "learned worse"
-    return "no difference"
+    if -margin < ci90[0] and ci90[1] < margin:
+        return "equivalent"
+    return "inconclusive"

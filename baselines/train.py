@@ -22,6 +22,13 @@ with `overwrite=True`; a folder that holds anything else is never written to. Ev
 written to a temporary name and moved into place, a checkpoint folder is renamed into place whole,
 and temporary files left by an interrupted writer are removed at the next start, so an interrupted
 run loses only the steps since its last checkpoint.
+
+A resumed run continues from its checkpoint's weights, optimiser state, step counts, VecNormalize
+statistics and (SAC) replay buffer. Its environments and random generators start again from a
+seed drawn from (seed, checkpoint step) (`resume_seed`): it does not replay the episodes the run
+began with, and resuming the same checkpoint twice gives the same run, but it is not bit-identical
+to a run that was never interrupted (the generators' and environments' states between two
+checkpoints are not saved).
 """
 
 from __future__ import annotations
@@ -304,6 +311,11 @@ def _versions() -> dict[str, str]:
             "stable_baselines3": stable_baselines3.__version__, "torch": torch.__version__}
 
 
+def resume_seed(seed: int, step: int) -> int:
+    """The seed a run resumed at `step` continues with: fresh episodes, the same for the same checkpoint."""
+    return int(np.random.SeedSequence([seed, step]).generate_state(1)[0])
+
+
 def _restore(out: Path, build: Any) -> tuple[Any, Path]:
     """The model of the newest readable checkpoint, and its folder; an unreadable newer one is
     reported and skipped. `build(normalizer_state)` makes a fresh model to restore into."""
@@ -312,7 +324,7 @@ def _restore(out: Path, build: Any) -> tuple[Any, Path]:
     for folder in folders:
         try:
             state = training_state.read_training_state(folder)
-            model = build(state["normalizer"], restoring=True)
+            model = build(state["normalizer"], restoring=True, step=state["document"]["num_timesteps"])
             training_state.restore_training_state(model, state)
         except (policy_io.PolicyFormatError, ValueError) as exc:
             problems.append(f"{folder}: {exc}")
@@ -376,7 +388,7 @@ def _train(config: TrainConfig, resume: bool, progress_bar: bool, callbacks: Seq
             eval_env = VecNormalize(eval_env, training=False, norm_reward=False,
                                     **{k: v for k, v in normalize.items() if k != "norm_reward"})
 
-        def build(normalizer_state: dict[str, Any] | None, restoring: bool = False) -> Any:
+        def build(normalizer_state: dict[str, Any] | None, restoring: bool = False, step: int = 0) -> Any:
             venv = raw_venv
             if normalize is not None and restoring and normalizer_state is None:  # fresh statistics would be another run
                 raise policy_io.PolicyFormatError(f"no {policy_io.NORMALIZER_JSON}, though the run normalises its "
@@ -384,7 +396,10 @@ def _train(config: TrainConfig, resume: bool, progress_bar: bool, callbacks: Seq
             if normalize is not None:
                 venv = (policy_io.wrap_with_normalizer(raw_venv, normalizer_state) if normalizer_state is not None
                         else VecNormalize(raw_venv, **normalize))
-            return algo_cls(policy, venv, seed=config.seed, tensorboard_log=str(out / "tb"), verbose=0, **algo_kwargs)
+            # seed: torch, numpy, the action space and the envs (at their next reset); a resumed run
+            # draws them from (seed, step), so it does not replay the episodes the run began with
+            seed = config.seed if not restoring else resume_seed(config.seed, step)
+            return algo_cls(policy, venv, seed=seed, tensorboard_log=str(out / "tb"), verbose=0, **algo_kwargs)
 
         if restoring:
             model, folder = _restore(out, build)

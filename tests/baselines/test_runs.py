@@ -12,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 pytest.importorskip("stable_baselines3")
@@ -210,8 +211,6 @@ def test_ctrl_c_with_subprocess_envs_saves_a_checkpoint_and_exits_130_without_a_
 
 
 def test_a_checkpoint_without_its_statistics_or_with_a_damaged_replay_buffer_is_not_resumed(tmp_path):
-    import numpy as np
-
     out = tmp_path / "run"
     train.train(_config(out, total=96, algo="sac"), progress_bar=False)
     older, newest = train.checkpoint_folders(out)[::-1]
@@ -263,3 +262,22 @@ def test_replacing_a_folder_never_leaves_a_mixed_one(tmp_path, monkeypatch):
         (tmp / "a.json").write_text("new")
     assert {p.name: p.read_text() for p in target.iterdir()} == {"a.json": "new"}
     assert sorted(p.name for p in tmp_path.iterdir()) == ["best"]  # nothing left beside it
+
+
+def test_a_resumed_run_draws_fresh_episodes_and_resuming_twice_gives_the_same_run(tmp_path):
+    import shutil
+
+    from baselines import training_state
+
+    out = tmp_path / "run"
+    train.train(_config(out, total=32, algo="sac"), progress_bar=False)
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    buffers = []
+    for folder in (out, copy):
+        train.train(_config(folder, total=64, algo="sac"), resume=True, progress_bar=False)
+        state = training_state.read_training_state(train.checkpoint_folders(folder)[0])
+        buffers.append(state["replay"]["observations"])
+    assert buffers[0].shape[0] == 64
+    np.testing.assert_array_equal(buffers[0], buffers[1])  # the same checkpoint resumed twice
+    assert not np.array_equal(buffers[0][32], buffers[0][0])  # not the run's first episode again

@@ -104,8 +104,15 @@ def test_probability_of_improvement_holm_cvar_and_the_verdict():
     assert stats.probability_of_improvement(low, low, reps=100)["value"] == pytest.approx(0.5)
     assert stats.holm([0.01, 0.04, 0.03, 0.5]) == pytest.approx([0.04, 0.09, 0.09, 0.5])
     assert stats.cvar(list(range(1, 11))) == 10 and stats.cvar(list(range(1, 21))) == 19.5
-    assert stats.verdict(-0.02, 0.01) == "learned better" and stats.verdict(-0.005, 0.001) == "no difference"
-    assert stats.verdict(0.05, 0.01) == "learned worse" and stats.verdict(-0.2, 0.2) == "no difference"
+    # the same 10 % tail for 16 and 80 episodes: 1.6 of 16 (the worst, 0.6 of the next), 8 of 80
+    assert stats.cvar(list(range(1, 17))) == pytest.approx((16 + 0.6 * 15) / 1.6)
+    assert stats.cvar(list(range(1, 81))) == pytest.approx(np.mean(range(73, 81)))
+    assert stats.cvar([3.0, 1.0, 2.0]) == 3.0  # fewer than 10 values: the worst
+    assert stats.verdict(-0.02, 0.01, (-0.03, -0.011)) == "learned better"
+    assert stats.verdict(0.05, 0.01, (0.03, 0.07)) == "learned worse"
+    assert stats.verdict(-0.005, 0.001, (-0.008, -0.002)) == "equivalent"  # significant but within the margin
+    assert stats.verdict(0.003, 0.9, (-0.002, 0.014)) == "inconclusive"  # the interval crosses the margin
+    assert stats.verdict(-0.2, 0.2, (-0.5, 0.1)) == "inconclusive"
     p = stats.paired(low, high)
     assert p["mean_difference"] == pytest.approx(-0.2) and p["learned_better_share"] == 1.0 and p["p_value"] < 0.05
 
