@@ -7,6 +7,7 @@ Ray Tune. Loading and checking a file needs neither Ray nor torch.
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -116,6 +117,8 @@ class SweepConfig:
         if "name" not in data and name:
             data["name"] = name
         evaluation = data.pop("evaluation", None) or {}
+        if not isinstance(evaluation, (dict, Evaluation)):
+            raise SweepError(f"evaluation must be a mapping of {[f.name for f in fields(Evaluation)]}, got {evaluation!r}")
         if isinstance(evaluation, dict):
             unknown = sorted(set(evaluation) - {f.name for f in fields(Evaluation)})
             if unknown:
@@ -141,24 +144,41 @@ class SweepConfig:
             raise SweepError(f"evaluation.split {ev.split!r} must be one of evaluation.splits {sorted(ev.splits)}")
         for what, value in (("evaluation.iterations", ev.iterations), ("evaluation.every", ev.every),
                             ("evaluation.episodes", ev.episodes), ("checkpoint_freq", self.checkpoint_freq),
+                            ("num_samples", self.num_samples),
                             *((f"evaluation.splits.{s}", n) for s, n in ev.splits.items())):
-            if not isinstance(value, int) or value < 1:
-                raise SweepError(f"{what} must be an int >= 1, got {value!r}")
+            _whole(what, value, 1)
         for what, value in (("total_timesteps", self.total_timesteps), ("n_envs", self.n_envs),
                             ("num_cpus", self.num_cpus), ("max_concurrent_trials", self.max_concurrent_trials)):
-            if value is not None and (not isinstance(value, int) or value < 1):
-                raise SweepError(f"{what} must be an int >= 1 or absent, got {value!r}")
-        if isinstance(self.max_failures, bool) or not isinstance(self.max_failures, int) or self.max_failures < 0:
-            raise SweepError(f"max_failures must be an int >= 0, got {self.max_failures!r}")
-        if not self.resources or any(not isinstance(v, (int, float)) or v < 0 for v in self.resources.values()):
-            raise SweepError(f"resources must map resource names to amounts >= 0, got {self.resources}")
+            if value is not None:
+                _whole(what, value, 1, " or absent")
+        for what, value in (("max_failures", self.max_failures), ("seed", self.seed), ("search_seed", self.search_seed),
+                            ("evaluation.seed", ev.seed), *((f"seeds[{i}]", v) for i, v in enumerate(self.seeds))):
+            _whole(what, value, 0)
+        if not (isinstance(self.resources, dict) and self.resources) or any(
+                isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0
+                for v in self.resources.values()):
+            raise SweepError(f"resources must map resource names to finite amounts >= 0, got {self.resources}")
+        from .zoo import algorithms
+
+        known = sorted(algorithms())
+        for what, algo in (("algo", self.algo), *((f"algos[{i}]", a) for i, a in enumerate(self.algos))):
+            if algo not in known:
+                raise SweepError(f"{what} must be one of {known}, got {algo!r}")
+        import gymnasium as gym
+
+        import odv_env.tracks  # noqa: F401  (registers every id of the project)
+
+        try:
+            gym.spec(self.env_id)
+        except gym.error.Error as exc:
+            raise SweepError(f"env_id {self.env_id!r} is not a registered environment ({exc})") from None
         if self.kind == "matrix":
             unknown = sorted(set(self.rules) - set(RULE_TUNERS))
             if unknown:
                 raise SweepError(f"unknown rules {unknown}; choose from {list(RULE_TUNERS)}")
             if not self.rules and not (self.algos and self.seeds):
                 raise SweepError("a matrix needs rules, or algos and seeds")
-            if any(not isinstance(s, int) for s in self.seeds) or len(set(self.seeds)) != len(self.seeds):
+            if len(set(self.seeds)) != len(self.seeds):
                 raise SweepError(f"seeds must be distinct ints, got {self.seeds}")
             extra = sorted(set(self.hyperparams) - set(self.algos))
             if extra:
@@ -168,8 +188,6 @@ class SweepConfig:
                 raise SweepError("a search needs a `space` of hyperparameter ranges")
             for key, domain in self.space.items():
                 _check_domain(key, domain)
-            if self.num_samples < 1:
-                raise SweepError(f"num_samples must be >= 1, got {self.num_samples}")
         return self
 
 
@@ -180,6 +198,20 @@ def _check_domain(key: str, domain: Any) -> None:
     if not isinstance(args, list) or not args or (kind != "choice" and len(args) != 2):
         raise SweepError(f"space.{key}.{kind} takes a list ({'of options' if kind == 'choice' else '[low, high]'}), "
                          f"got {args!r}")
+    if kind == "choice":
+        return
+    integer = kind in ("randint", "lograndint")
+    ok = all(not isinstance(v, bool) and isinstance(v, int if integer else (int, float)) and math.isfinite(v)
+             for v in args)
+    if not (ok and args[0] < args[1] and (not kind.startswith("log") or args[0] > 0)):
+        what = "ints" if integer else "finite numbers"
+        raise SweepError(f"space.{key}.{kind} takes [low, high], {what} with low < high"
+                         f"{' and low > 0' if kind.startswith('log') else ''}, got {args!r}")
+
+
+def _whole(what: str, value: Any, low: int, alternative: str = "") -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise SweepError(f"{what} must be an int >= {low}{alternative}, got {value!r}")
 
 
 def load_config(path_or_name: str | os.PathLike) -> SweepConfig:
@@ -190,4 +222,13 @@ def load_config(path_or_name: str | os.PathLike) -> SweepConfig:
     if not path.exists():
         shipped = sorted(p.stem for p in SWEEPS_DIR.glob("*.yml"))
         raise SweepError(f"no sweep file {path_or_name} (shipped: {shipped})")
-    return SweepConfig.from_dict(yaml.safe_load(path.read_text()), name=path.stem)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        raise SweepError(f"{path}: not a readable YAML sweep file ({' '.join(str(exc).split())})") from None
+    if data is not None and not isinstance(data, dict):
+        raise SweepError(f"{path}: a sweep file is a mapping of keys (kind, name, ...), got a {type(data).__name__}")
+    try:
+        return SweepConfig.from_dict(data, name=path.stem)
+    except SweepError as exc:
+        raise SweepError(f"{path}: {exc}") from None

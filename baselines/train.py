@@ -125,6 +125,18 @@ def _algo_kwargs(hyperparams: dict[str, Any]) -> tuple[str, dict[str, Any], dict
     return policy, kwargs, (normalize or None) if normalize is not False else None
 
 
+def _check_algo_kwargs(algo_cls: type, kwargs: dict[str, Any], config: TrainConfig) -> None:
+    """ValueError naming the hyperparameters the algorithm does not take (and where they came from)."""
+    import inspect
+
+    known = set(inspect.signature(algo_cls.__init__).parameters) - {"self", "policy", "env"}
+    unknown = sorted(set(kwargs) - known)
+    if unknown:
+        source = config.hyperparams_file or HYPERPARAMS_DIR / f"{config.algo}.yml"
+        raise ValueError(f"{source}: {algo_cls.__name__} takes no hyperparameter {', '.join(unknown)} "
+                         f"(zoo keys: {', '.join(ZOO_KEYS)}; the rest go to {algo_cls.__name__})")
+
+
 def _leave_interrupts_to_the_parent(env: Any) -> Any:
     """Run in each SubprocVecEnv worker as it makes its env: ignore SIGINT there.
 
@@ -372,9 +384,10 @@ def _train(config: TrainConfig, resume: bool, progress_bar: bool, callbacks: Seq
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise type(exc)(exc.errno, f"cannot create the run folder {out}: {exc.strerror or exc}") from exc
-    write_json(out / "config.json", {**asdict(config), "versions": _versions()})
     algo_cls = algorithms()[config.algo]
-    policy, algo_kwargs, normalize = _algo_kwargs(config.hyperparams)
+    policy, algo_kwargs, normalize = _algo_kwargs(config.hyperparams)  # a bad entry: an error before config.json
+    _check_algo_kwargs(algo_cls, algo_kwargs, config)
+    write_json(out / "config.json", {**asdict(config), "versions": _versions()})
 
     set_random_seed(config.seed)
     raw_venv = make_vec_env(config.env_id, config.n_envs, config.seed, config.env_kwargs, config.vec_env)

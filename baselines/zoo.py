@@ -56,10 +56,11 @@ def _python_literal(text: Any, what: str) -> Any:
     """The zoo writes dicts such as policy_kwargs as Python expressions; evaluate them safely."""
     if not isinstance(text, str):
         return text
-    tree = ast.parse(text, mode="eval")
-    if isinstance(tree.body, ast.Call) and getattr(tree.body.func, "id", None) == "dict" and not tree.body.args:
-        return {kw.arg: ast.literal_eval(kw.value) for kw in tree.body.keywords}
     try:
+        tree = ast.parse(text, mode="eval")
+        if isinstance(tree.body, ast.Call) and getattr(tree.body.func, "id", None) == "dict" and not tree.body.args:
+            return {kw.arg: ast.literal_eval(kw.value) for kw in tree.body.keywords}
         return ast.literal_eval(tree.body)
-    except ValueError as exc:
-        raise ValueError(f"{what} must be a literal or dict(...) of literals, got {text!r}") from exc
+    except (SyntaxError, ValueError, TypeError) as exc:
+        reason = "not Python" if isinstance(exc, SyntaxError) else "a name or call in it (no code is evaluated)"
+        raise ValueError(f"{what} must be a literal or dict(...) of literals, got {text!r}: {reason}") from None

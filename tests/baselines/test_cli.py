@@ -182,6 +182,21 @@ def test_a_bad_hyperparameter_file_is_one_line(tmp_path, capsys):
     assert "none.yml" in _one_error_line(capsys.readouterr().err, "train")
 
 
+@pytest.mark.parametrize("entry, message", [
+    ('policy_kwargs: "dict(net_arch=[64,64]"', "policy_kwargs must be a literal or dict(...) of literals"),
+    ('policy_kwargs: "dict(activation_fn=nn.ReLU)"', "no code is evaluated"),
+    ("foo_bar: 3", "PPO takes no hyperparameter foo_bar"),
+])
+def test_a_bad_hyperparameter_entry_is_one_line_and_leaves_the_run_folder_usable(tmp_path, capsys, entry, message):
+    bad = tmp_path / "ppo.yml"
+    bad.write_text(f"ODV-ZPathILC-v0:\n  n_envs: 1\n  policy: MlpPolicy\n  {entry}\n")
+    out = tmp_path / "run"
+    assert cli.main(["train", "--hyperparams", str(bad), "--out", str(out), "--vec-env", "dummy",
+                     "--total-timesteps", "8"]) == 2
+    assert message in _one_error_line(capsys.readouterr().err, "train")
+    assert not (out / "config.json").exists()  # a corrected file may start the run there
+
+
 def test_debug_shows_the_traceback(tmp_path):
     missing = tmp_path / "nothing-here"
     with pytest.raises(FileNotFoundError, match="no trained policy"):

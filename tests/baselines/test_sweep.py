@@ -61,10 +61,32 @@ def test_the_shipped_sweep_files_load():
     ({"evaluation": {**EVALUATION, "split": "train"}}, "evaluation.split"),
     ({"hyperparams": {"sac": {}}}, "keyed by algo"),
     ({"kind": "search", "space": {"gamma": {"normal": [0, 1]}}}, "space.gamma"),
+    ({"kind": "search", "space": {"lr": {"loguniform": [0, 1]}}}, r"space.lr.loguniform .* low > 0"),
+    ({"kind": "search", "space": {"lr": {"uniform": [1, float("nan")]}}}, "space.lr.uniform"),
+    ({"kind": "search", "space": {"n": {"randint": [8, 2]}}}, "space.n.randint"),
+    ({"kind": "search", "space": {"lr": {"choice": [1]}}, "num_samples": 2.5}, "num_samples must be an int >= 1"),
+    ({"seeds": [0, True]}, r"seeds\[1\] must be an int >= 0"),
+    ({"seed": -5}, "seed must be an int >= 0"),
+    ({"resources": {"cpu": float("nan")}}, "finite amounts"),
+    ({"algos": ["ppo", "nope"]}, r"algos\[1\] must be one of"),
+    ({"env_id": "Nope-v0"}, "not a registered environment"),
+    ({"evaluation": "abc"}, "evaluation must be a mapping"),
+    ({"total_timesteps": True}, "total_timesteps must be an int >= 1 or absent"),
 ])
 def test_bad_sweep_files_say_what_is_wrong(change, message):
     with pytest.raises(sweep.SweepError, match=message):
         _matrix(**change)
+
+
+@pytest.mark.parametrize("text, message", [("kind: matrix\nname: [1\n", "not a readable YAML sweep file"),
+                                           ("- 1\n- 2\n", "a sweep file is a mapping"),
+                                           ("kind: grid\nname: x\n", "kind must be")])
+def test_a_bad_sweep_file_is_named(tmp_path, text, message):
+    path = tmp_path / "bad.yml"
+    path.write_text(text)
+    with pytest.raises(sweep.SweepError, match=message) as caught:
+        sweep.load_config(path)
+    assert str(path) in str(caught.value)
 
 
 def test_without_ray_sweep_says_how_to_install_it(monkeypatch, capsys):
