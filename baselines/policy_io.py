@@ -255,7 +255,8 @@ def _read_document(path: Path, fmt: str) -> dict[str, Any]:
         raise PolicyFormatError(str(exc)) from None
     if not isinstance(document, dict) or document.get("format") != fmt:
         raise PolicyFormatError(f"{path} is not an {fmt} file (no \"format\": {fmt!r})")
-    if not isinstance(document.get("version"), int) or document["version"] > VERSION:
+    version = document.get("version")
+    if isinstance(version, bool) or not isinstance(version, int) or not 1 <= version <= VERSION:
         raise PolicyFormatError(f"{path}: format version {document.get('version')!r}; this version reads "
                                 f"up to {VERSION}")
     return document

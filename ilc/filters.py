@@ -92,14 +92,14 @@ EDGES: tuple[str, ...] = ("odd", "fitted", "renormalise")
 # T_L <-> samples
 # --------------------------------------------------------------------------------------------
 def samples(t_l: float, dt: float = 0.01) -> int:
-    """M = T_L/T_s rounded to the nearest sample (eq. (4): T_L/T_s = M)."""
-    return int(np.rint(float(t_l) / check_dt(dt)))
+    """M = T_L/T_s rounded to the nearest sample (eq. (4): T_L/T_s = M); T_L finite and >= 0."""
+    return int(np.rint(float(check_real(t_l, "t_l", low=0.0)) / check_dt(dt)))
 
 
 def boxcar_length(t_l: float, dt: float = 0.01) -> int:
     """The paper's boxcar length for a half-width T_L: N = round(2 T_L/dt) + 1 (N = 2M+1 on whole
-    samples; the paper's N = 60 is T_L = 0.295 s)."""
-    return int(np.rint(2.0 * float(t_l) / check_dt(dt))) + 1
+    samples; the paper's N = 60 is T_L = 0.295 s); T_L finite and >= 0."""
+    return int(np.rint(2.0 * float(check_real(t_l, "t_l", low=0.0)) / check_dt(dt))) + 1
 
 
 def boxcar_t_l(N: int, dt: float = 0.01) -> float:

@@ -228,6 +228,7 @@ class WheelControlParams:
         _check_positive(self, exclude=("cosine_scaling",) + zero_allowed)
         for name in zero_allowed:
             _check_non_negative(self, name)
+        _check_flags(self, "cosine_scaling")
 
 
 @dataclass(frozen=True)
@@ -251,8 +252,10 @@ class OuterLoopParams:
     def __post_init__(self) -> None:
         for name in ("kp_per_s", "ki_per_s2"):
             values = getattr(self, name)
-            if len(values) != 3 or not all(math.isfinite(v) and v >= 0 for v in values):
+            if len(values) != 3 or not all(not isinstance(v, (bool, np.bool_)) and math.isfinite(v) and v >= 0
+                                           for v in values):
                 raise ValueError(f"OuterLoopParams.{name} must be three finite values >= 0, got {values!r}")
+        _check_flags(self, "computed_torque_ff", "anti_windup")
 
 
 @dataclass(frozen=True)
@@ -403,14 +406,29 @@ def _scale(value: Any, factor: float) -> Any:
 
 def _check_positive(obj: object, exclude: tuple[str, ...] = ()) -> None:
     for f in dataclasses.fields(obj):
-        if f.name in exclude:
-            continue
-        value = getattr(obj, f.name)
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-            raise ValueError(f"{type(obj).__name__}.{f.name} must be finite and > 0, got {value!r}")
+        if f.name not in exclude:
+            _check_number(obj, f.name, open_low=True)
 
 
 def _check_non_negative(obj: object, name: str) -> None:
+    _check_number(obj, name, open_low=False)
+
+
+def _check_number(obj: object, name: str, open_low: bool) -> None:
+    """A finite real number > 0 (or >= 0): not a bool; a NumPy scalar is stored as Python's number."""
     value = getattr(obj, name)
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-        raise ValueError(f"{type(obj).__name__}.{name} must be finite and >= 0, got {value!r}")
+    real = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+    if not (real and math.isfinite(value) and (value > 0 if open_low else value >= 0)):
+        kind = "" if real else " (a real number)"
+        raise ValueError(f"{type(obj).__name__}.{name} must be finite and {'>' if open_low else '>='} 0{kind}, "
+                         f"got {value!r}")
+    if not isinstance(value, (int, float)):
+        object.__setattr__(obj, name, value.item())
+
+
+def _check_flags(obj: object, *names: str) -> None:
+    for name in names:
+        value = getattr(obj, name)
+        if not isinstance(value, (bool, np.bool_)):
+            raise ValueError(f"{type(obj).__name__}.{name} must be True or False, got {value!r}")
+        object.__setattr__(obj, name, bool(value))

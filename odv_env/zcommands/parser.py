@@ -33,7 +33,7 @@ class _Scanner:
     def __init__(self, text: str):
         self.text = text
         self.pos = 0
-        self._line_starts = [0] + [m.end() for m in re.finditer("\n", text)]
+        self._line_starts = [0] + [m.end() for m in re.finditer("\r\n|\r|\n", text)]  # str.splitlines' breaks
 
     def skip(self) -> None:
         """Skip whitespace and comments."""

@@ -249,6 +249,15 @@ def test_bad_M_raises_with_range(M) -> None:
         lsi2(np.zeros(20), M)
 
 
+@pytest.mark.parametrize("t_l", [-1.0, np.nan, np.inf])
+def test_a_bad_t_l_in_samples_and_boxcar_length_raises_naming_it(t_l) -> None:
+    from ilc.filters import boxcar_length, samples
+
+    for convert in (samples, boxcar_length):
+        with pytest.raises(ValueError, match=r"t_l must be .*in \[0, inf\)"):
+            convert(t_l)
+
+
 def test_too_large_M_for_odd_reflection() -> None:
     with pytest.raises(ValueError, match="n-1=19"):
         lsi2(np.zeros(20), 10)

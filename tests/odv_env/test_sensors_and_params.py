@@ -67,6 +67,18 @@ def test_bad_sensor_parameters_get_clear_errors():
         SensorParams(markov_position_m=-1.0)
 
 
+def test_parameters_are_real_numbers_and_flags_are_bools():
+    with pytest.raises(ValueError, match=r"VehicleParams.mass_kg must be finite and > 0 \(a real number\), got True"):
+        P.VehicleParams(mass_kg=True)
+    for cls, name in ((P.OuterLoopParams, "anti_windup"), (P.OuterLoopParams, "computed_torque_ff"),
+                      (P.WheelControlParams, "cosine_scaling")):
+        with pytest.raises(ValueError, match=f"{cls.__name__}.{name} must be True or False, got 'false'"):
+            cls(**{name: "false"})
+    vehicle = P.VehicleParams(mass_kg=np.float32(680.0))  # a NumPy scalar is a number: stored as Python's
+    assert type(vehicle.mass_kg) is float and vehicle.mass_kg == 680.0
+    assert P.OuterLoopParams(anti_windup=np.bool_(False)).anti_windup is False
+
+
 def test_every_parameter_is_marked_sourced_estimate_or_design():
     fields = P.parameter_fields()
     assert len(fields) > 30

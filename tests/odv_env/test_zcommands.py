@@ -253,6 +253,8 @@ def test_commands_check_their_own_arguments():
      r"takes 2 arguments \(final_orientation, angular_velocity\), got 3"),
     ("spininplace();", 1, 1, r"got 0"),
     ("translate(1,\n  x2,1);", 2, 3, r"argument 2 of translate: 'x2' is not a number"),
+    ("translate(1,0,1);\rtranslate(1,0,-1);", 2, 15, r"velocity must be > 0"),  # a bare CR breaks lines too
+    ("translate(1,0,1);\r\n\r\ntranslate(1,0,-1);", 3, 15, r"velocity must be > 0"),  # CRLF is one break
     ("translate(1,0x1,1);", 1, 13, r"'0x1' is not a number"),
     ("translate(1,0,NaN);", 1, 15, r"velocity must be a finite number, got nan"),
     ("translate(-inf,0,1);", 1, 11, r"final_x must be a finite number, got -inf"),
