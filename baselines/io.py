@@ -81,7 +81,11 @@ def atomic_folder(path: str | os.PathLike) -> Iterator[Path]:
         old = None
         if target.exists():
             old = Path(tempfile.mkdtemp(dir=target.parent, prefix=_temp_prefix(target), suffix=f".{TEMP_TAG}"))
-            os.replace(target, old)  # onto the empty folder mkdtemp made: one rename
+            try:
+                os.replace(target, old)  # onto the empty folder mkdtemp made: one rename
+            except BaseException:
+                old.rmdir()
+                raise
         try:
             os.replace(tmp, target)
         except BaseException:

@@ -292,7 +292,9 @@ def build_policy(document: dict[str, Any], where: str) -> Any:
                 raise ValueError(f"parameters.{key} must be a Box, got {parameters.get(key)!r:.80}")
         policy_cls = algos[algo].policy_aliases[alias]
         policy = policy_cls(**parameters, lr_schedule=policy_cls._dummy_schedule)
-    except (TypeError, ValueError, KeyError, RuntimeError, MemoryError) as exc:  # RuntimeError: torch's, e.g. a layer too big
+    except (TypeError, ValueError, KeyError, RuntimeError, MemoryError, AssertionError, AttributeError) as exc:
+        # RuntimeError: torch's (a layer too big); AssertionError/AttributeError: SB3's checks of a
+        # feature extractor that does not fit the space (NatureCNN on a vector)
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise PolicyFormatError(f"{where}: cannot rebuild the {algo} policy ({first})") from None
     return policy

@@ -101,6 +101,8 @@ def cvar(values: Sequence[float], share: float = 0.1) -> float:
     worst floor(share n) values in full and the next with the fraction left (so 16 episodes give
     1.6 of them, not 2: the same 10 % tail as 80), or the worst value when share n < 1."""
     v = np.sort(np.asarray(values, dtype=float))[::-1]
+    if v.size == 0:
+        return float("nan")
     k = share * v.size
     if k <= 1.0:
         return float(v[0])

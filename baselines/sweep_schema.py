@@ -2,7 +2,7 @@
 
 A sweep is a YAML file (shipped examples in `baselines/sweeps/`) of kind ``matrix`` (tuners x
 training seeds) or ``search`` (a hyperparameter search of one algo); `baselines.sweep` runs it on
-Ray Tune. Loading and checking a file needs neither Ray nor torch.
+Ray Tune. Loading and checking a file needs neither Ray nor torch (nor imports them).
 """
 
 from __future__ import annotations
@@ -126,6 +126,12 @@ class SweepConfig:
             evaluation = Evaluation(**evaluation)
         if "kind" not in data or "name" not in data:
             raise SweepError("a sweep needs a `kind` (matrix or search) and a `name`")
+        for key, kinds, what in (("algos", list, "a list of algorithm names"), ("seeds", list, "a list of seeds"),
+                                 ("rules", list, "a list of rule tuners"), ("space", dict, "a mapping of ranges"),
+                                 ("hyperparams", dict, "a mapping of overrides"), ("resources", dict, "a mapping"),
+                                 ("name", str, "a string"), ("kind", str, "a string"), ("algo", str, "a string")):
+            if key in data and not isinstance(data[key], kinds):
+                raise SweepError(f"{key} must be {what}, got {data[key]!r}")
         return cls(**data, evaluation=evaluation).validate()
 
     def to_dict(self) -> dict[str, Any]:
@@ -158,20 +164,15 @@ class SweepConfig:
                 isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0
                 for v in self.resources.values()):
             raise SweepError(f"resources must map resource names to finite amounts >= 0, got {self.resources}")
-        from .zoo import algorithms
+        from .zoo import algorithm_names
 
-        known = sorted(algorithms())
+        known = sorted(algorithm_names())
         for what, algo in (("algo", self.algo), *((f"algos[{i}]", a) for i, a in enumerate(self.algos))):
             if algo not in known:
                 raise SweepError(f"{what} must be one of {known}, got {algo!r}")
-        import gymnasium as gym
-
-        import odv_env.tracks  # noqa: F401  (registers every id of the project)
-
-        try:
-            gym.spec(self.env_id)
-        except gym.error.Error as exc:
-            raise SweepError(f"env_id {self.env_id!r} is not a registered environment ({exc})") from None
+        if self.env_id != ENV_ID:
+            raise SweepError(f"env_id must be {ENV_ID} (a sweep's trials are evaluated on it, by "
+                             f"baselines.evaluate; the track env's tuners by `odv-ilc benchmark`), got {self.env_id!r}")
         if self.kind == "matrix":
             unknown = sorted(set(self.rules) - set(RULE_TUNERS))
             if unknown:

@@ -132,9 +132,9 @@ def _check_algo_kwargs(algo_cls: type, kwargs: dict[str, Any], config: TrainConf
     known = set(inspect.signature(algo_cls.__init__).parameters) - {"self", "policy", "env"}
     unknown = sorted(set(kwargs) - known)
     if unknown:
-        source = config.hyperparams_file or HYPERPARAMS_DIR / f"{config.algo}.yml"
-        raise ValueError(f"{source}: {algo_cls.__name__} takes no hyperparameter {', '.join(unknown)} "
-                         f"(zoo keys: {', '.join(ZOO_KEYS)}; the rest go to {algo_cls.__name__})")
+        source = f" (hyperparameters from {config.hyperparams_file})" if config.hyperparams_file else ""
+        raise ValueError(f"{algo_cls.__name__} takes no hyperparameter {', '.join(unknown)}{source}: the zoo's keys "
+                         f"are {', '.join(ZOO_KEYS)}, the rest go to {algo_cls.__name__}")
 
 
 def _leave_interrupts_to_the_parent(env: Any) -> Any:
@@ -311,8 +311,13 @@ def _callbacks(config: TrainConfig, out: Path, eval_env: Any, start_steps: int) 
                               best_model_save_path=None, log_path=None, verbose=0)
     earlier = eval_history(out, start_steps)
     if earlier:  # a resumed run: best/ holds the best of the evaluations before, which a worse one must not replace
-        evaluation.best_mean_reward = max(float(e.get("best_mean_reward", -np.inf)) for e in earlier)
+        evaluation.best_mean_reward = max(_reward(e.get("best_mean_reward")) for e in earlier)
     return [Checkpoint(), evaluation]
+
+
+def _reward(value: Any) -> float:
+    """A reward from eval.json: strict JSON writes -inf and NaN as null."""
+    return float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else -np.inf
 
 
 def _versions() -> dict[str, str]:

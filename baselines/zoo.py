@@ -14,24 +14,35 @@ from typing import Any
 
 import yaml
 
-__all__ = ["HYPERPARAMS_DIR", "ZOO_KEYS", "algorithms", "load_hyperparams"]
+__all__ = ["HYPERPARAMS_DIR", "ZOO_KEYS", "algorithm_names", "algorithms", "load_hyperparams"]
 
 HYPERPARAMS_DIR = Path(__file__).parent / "hyperparams"
 ZOO_KEYS = ("n_envs", "n_timesteps", "policy", "normalize", "policy_kwargs", "env_wrapper", "frame_stack",
             "callback", "normalize_kwargs")
 
 
+_ALGORITHMS = {"stable_baselines3": ("PPO", "SAC", "A2C", "TD3", "DDPG"), "sb3_contrib": ("TQC", "TRPO", "ARS")}
+
+
+def algorithm_names() -> list[str]:
+    """The names `algorithms()` has, without importing torch (sb3-contrib's when it is installed)."""
+    import importlib.util
+
+    return [name.lower() for package, names in _ALGORITHMS.items() if importlib.util.find_spec(package)
+            for name in names]
+
+
 def algorithms() -> dict[str, type]:
     """The algorithms `train` knows: stable-baselines3's, plus sb3-contrib's when it is installed."""
-    import stable_baselines3 as sb3
+    import importlib
 
-    algos: dict[str, type] = {"ppo": sb3.PPO, "sac": sb3.SAC, "a2c": sb3.A2C, "td3": sb3.TD3, "ddpg": sb3.DDPG}
-    try:
-        import sb3_contrib
-
-        algos.update({"tqc": sb3_contrib.TQC, "trpo": sb3_contrib.TRPO, "ars": sb3_contrib.ARS})
-    except ImportError:
-        pass
+    algos: dict[str, type] = {}
+    for package, names in _ALGORITHMS.items():
+        try:
+            module = importlib.import_module(package)
+        except ImportError:
+            continue
+        algos.update({name.lower(): getattr(module, name) for name in names})
     return algos
 
 

@@ -185,7 +185,7 @@ def test_a_bad_hyperparameter_file_is_one_line(tmp_path, capsys):
 @pytest.mark.parametrize("entry, message", [
     ('policy_kwargs: "dict(net_arch=[64,64]"', "policy_kwargs must be a literal or dict(...) of literals"),
     ('policy_kwargs: "dict(activation_fn=nn.ReLU)"', "no code is evaluated"),
-    ("foo_bar: 3", "PPO takes no hyperparameter foo_bar"),
+    ("foo_bar: 3", "PPO takes no hyperparameter foo_bar (hyperparameters from"),
 ])
 def test_a_bad_hyperparameter_entry_is_one_line_and_leaves_the_run_folder_usable(tmp_path, capsys, entry, message):
     bad = tmp_path / "ppo.yml"
@@ -229,3 +229,5 @@ def test_tune_rules_checks_its_arguments_before_touching_the_cache(tmp_path, cap
     blocker.write_text("not a folder")
     assert cli.main(["tune-rules", "--out", str(blocker / "t.json"), "--families", "constant"]) == 2
     assert str(blocker) in _one_error_line(capsys.readouterr().err, "tune-rules")
+    assert cli.main(["tune-rules", "--out", str(tmp_path), "--families", "constant"]) == 2
+    assert "is a folder" in _one_error_line(capsys.readouterr().err, "tune-rules")

@@ -281,3 +281,9 @@ def test_a_resumed_run_draws_fresh_episodes_and_resuming_twice_gives_the_same_ru
     assert buffers[0].shape[0] == 64
     np.testing.assert_array_equal(buffers[0], buffers[1])  # the same checkpoint resumed twice
     assert not np.array_equal(buffers[0][32], buffers[0][0])  # not the run's first episode again
+
+
+def test_an_unbeaten_minus_infinity_in_eval_json_reads_back_as_minus_infinity():
+    # strict JSON writes EvalCallback's initial -inf (or a NaN mean) as null
+    assert train._reward(None) == -np.inf and train._reward(float("nan")) != train._reward(None)
+    assert train._reward(7.5) == 7.5 and train._reward(True) == -np.inf

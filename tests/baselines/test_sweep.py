@@ -69,7 +69,10 @@ def test_the_shipped_sweep_files_load():
     ({"seed": -5}, "seed must be an int >= 0"),
     ({"resources": {"cpu": float("nan")}}, "finite amounts"),
     ({"algos": ["ppo", "nope"]}, r"algos\[1\] must be one of"),
-    ({"env_id": "Nope-v0"}, "not a registered environment"),
+    ({"env_id": "ODV-ZPathILCTrack-v0"}, "env_id must be ODV-ZPathILC-v0"),
+    ({"seeds": 3}, "seeds must be a list of seeds"),
+    ({"algos": "ppo"}, "algos must be a list of algorithm names"),
+    ({"kind": "search", "space": [{"lr": {"choice": [1]}}]}, "space must be a mapping of ranges"),
     ({"evaluation": "abc"}, "evaluation must be a mapping"),
     ({"total_timesteps": True}, "total_timesteps must be an int >= 1 or absent"),
 ])
