@@ -293,9 +293,7 @@ class SensorParams:
             raise ValueError(f"SensorParams.model must be one of {NOISE_MODELS}, got {self.model!r}")
         for name in ("position_noise_m", "orientation_noise_rad", "markov_position_m", "markov_orientation_rad"):
             _check_non_negative(self, name)
-        value = self.markov_time_constant_s
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-            raise ValueError(f"SensorParams.markov_time_constant_s must be finite and > 0 (s), got {value!r}")
+        _check_number(self, "markov_time_constant_s", open_low=True)
 
 
 @dataclass(frozen=True)
@@ -318,8 +316,10 @@ class SimConfig:
             if isinstance(expected, type) and not isinstance(getattr(self, f.name), expected):
                 raise TypeError(f"SimConfig.{f.name} must be an odv_env.{expected.__name__}, "
                                 f"got {type(getattr(self, f.name)).__name__} {getattr(self, f.name)!r}")
-        if not (isinstance(self.substeps, int) and 1 <= self.substeps <= 1000):
+        if isinstance(self.substeps, (bool, np.bool_)) or not (isinstance(self.substeps, (int, np.integer))
+                                                               and 1 <= self.substeps <= 1000):
             raise ValueError(f"SimConfig.substeps must be an integer in [1, 1000], got {self.substeps!r}")
+        object.__setattr__(self, "substeps", int(self.substeps))
 
     def replace(self, **changes: object) -> "SimConfig":
         return dataclasses.replace(self, **changes)
@@ -422,7 +422,7 @@ def _check_number(obj: object, name: str, open_low: bool) -> None:
         kind = "" if real else " (a real number)"
         raise ValueError(f"{type(obj).__name__}.{name} must be finite and {'>' if open_low else '>='} 0{kind}, "
                          f"got {value!r}")
-    if not isinstance(value, (int, float)):
+    if type(value) not in (int, float):  # np.float64 is a float, but not Python's
         object.__setattr__(obj, name, value.item())
 
 

@@ -17,7 +17,9 @@ reach every sub-environment. A step is one round trip: the main process first ch
 action as the sub-environment does (sub-environment 0's own ``_check_action``, in
 ``ZPathILCVectorEnv._check``'s order), and only when all of them are valid do the shards run (the
 workers' first, then shard 0 here while they work), so a bad action -- named by its global
-sub-environment index -- leaves every shard as it was, as in the in-process env. What it cannot
+sub-environment index -- leaves every shard as it was, as in the in-process env. A reset checks
+every seed here first; a reset a sub-environment refuses for another reason (an option) leaves
+its shard as the in-process env would (the rows before it reset), and the other shards reset. What it cannot
 give is the sub-environment objects themselves (``envs``): most live in the workers, so, for every
 shard alike, ``get_attr`` and ``call`` return copies of their values (a pickle round trip),
 ``set_attr`` sets copies (one per shard), and a warning a sub-environment gives is printed by the
@@ -38,6 +40,7 @@ from multiprocessing.reduction import ForkingPickler
 from typing import Any, Callable, Sequence
 
 import numpy as np
+from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import CloudpickleWrapper, batch_space
 
@@ -181,6 +184,9 @@ class ShardedILCVectorEnv(VectorEnv):
     def reset(self, *, seed: int | Sequence[int | None] | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         seeds = _seeds(seed, self.num_envs)
+        for s in seeds:  # a seed a sub-env would refuse, refused here before any shard runs
+            if s is not None:
+                seeding.np_random(s)
         options, mask = _reset_mask(options, self.num_envs)
         _check_started(mask, self._started)
         payloads = []

@@ -117,7 +117,7 @@ class ZPathILCVectorEnv(SyncVectorEnv):
             self._terminations[i] = self._truncations[i] = self._autoreset_envs[i] = False
             self._started[i] = True
             rows.append((i, info))
-        if runs:
+        if runs and all(obs is not None for obs in self._env_obs):  # a failed first reset leaves some unset
             self._observations = concatenate(self.single_observation_space, self._env_obs, self._observations)
         if error is not None:
             raise error

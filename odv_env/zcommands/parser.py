@@ -15,7 +15,7 @@ from .commands import COMMANDS, Command, Location, ZCommandError, _Command, _fir
 __all__ = ["parse"]
 
 _BOM = "\ufeff"
-_SPACE = re.compile(r"(?:\s+|#[^\n]*)*")
+_SPACE = re.compile(r"(?:\s+|#[^\r\n]*)*")  # a comment ends at any line break (LF, CR or CRLF)
 _NAME = re.compile(r"[A-Za-z][A-Za-z0-9_-]*")
 _WORD = re.compile(r"[^\s,();#]+")
 _NUMBER = re.compile(
@@ -33,7 +33,7 @@ class _Scanner:
     def __init__(self, text: str):
         self.text = text
         self.pos = 0
-        self._line_starts = [0] + [m.end() for m in re.finditer("\r\n|\r|\n", text)]  # str.splitlines' breaks
+        self._line_starts = [0] + [m.end() for m in re.finditer("\r\n|\r|\n", text)]  # LF, CR and CRLF
 
     def skip(self) -> None:
         """Skip whitespace and comments."""

@@ -74,8 +74,14 @@ def test_parameters_are_real_numbers_and_flags_are_bools():
                       (P.WheelControlParams, "cosine_scaling")):
         with pytest.raises(ValueError, match=f"{cls.__name__}.{name} must be True or False, got 'false'"):
             cls(**{name: "false"})
-    vehicle = P.VehicleParams(mass_kg=np.float32(680.0))  # a NumPy scalar is a number: stored as Python's
-    assert type(vehicle.mass_kg) is float and vehicle.mass_kg == 680.0
+    for number in (np.float32(680.0), np.float64(680.0), np.int64(680)):  # a number: stored as Python's
+        vehicle = P.VehicleParams(mass_kg=number)
+        assert type(vehicle.mass_kg) in (int, float) and vehicle.mass_kg == 680.0
+    with pytest.raises(ValueError, match="SimConfig.substeps must be an integer in"):
+        P.SimConfig(substeps=True)
+    assert type(P.SimConfig(substeps=np.int64(4)).substeps) is int
+    with pytest.raises(ValueError, match="SensorParams.markov_time_constant_s must be finite and > 0"):
+        P.SensorParams(markov_time_constant_s=True)
     assert P.OuterLoopParams(anti_windup=np.bool_(False)).anti_windup is False
 
 

@@ -60,6 +60,9 @@ def test_zpath_a_kept_pass_result_survives_its_rows_next_pass():
 
 @pytest.mark.parametrize("kind", ["zpath", "ilc"])
 def test_a_reset_that_fails_half_way_leaves_the_rows_as_sync_does(kind):
+    # and a failed first reset raises its own error (not one of the observations' concatenation)
+    with pytest.raises(Exception, match="Seed must be greater or equal to zero"):
+        (ZPathVectorEnv(ZPATH_FNS) if kind == "zpath" else ZPathILCVectorEnv(ILC_FNS)).reset(seed=[0, -1])
     fns, native_cls, action = ((ZPATH_FNS, ZPathVectorEnv, np.full((2, 3), 0.1, np.float32)) if kind == "zpath"
                                else (ILC_FNS, ZPathILCVectorEnv, np.zeros((2, 2), np.float32)))
     native, reference = native_cls(fns), sync(fns)
@@ -72,7 +75,7 @@ def test_a_reset_that_fails_half_way_leaves_the_rows_as_sync_does(kind):
     assert_same(native.reset(seed=3), reference.reset(seed=3))
 
 
-def test_the_sharded_env_goes_on_after_a_shard_refused_a_reset():
+def test_the_sharded_env_refuses_a_bad_seed_before_any_shard_runs():
     fns = [functools.partial(ZPathILCEnv, split="train", iterations=3)] * 4
     sharded, local = ShardedILCVectorEnv(fns, workers=2), ZPathILCVectorEnv(fns, num_threads=1)
     try:
@@ -80,9 +83,10 @@ def test_the_sharded_env_goes_on_after_a_shard_refused_a_reset():
         for v in (sharded, local):
             v.reset(seed=0)
             v.step(action)
+        for bad in ([10, -1, 12, 13], [10, 11, 12, -1]):  # a bad seed in shard 0, and in the worker's shard
             with pytest.raises(Exception, match="Seed must be greater or equal to zero"):
-                v.reset(seed=[10, 11, 12, -1])
-        assert sharded.get_attr("iteration") == local.get_attr("iteration") == (0, 0, 0, 1)
+                sharded.reset(seed=bad)
+        assert sharded.get_attr("iteration") == (1, 1, 1, 1)  # no shard ran
         steps_agree(sharded, local, action)
     finally:
         sharded.close()

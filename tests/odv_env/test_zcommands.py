@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import pickle
+import re
 import warnings
 
 import numpy as np
@@ -255,6 +256,7 @@ def test_commands_check_their_own_arguments():
     ("translate(1,\n  x2,1);", 2, 3, r"argument 2 of translate: 'x2' is not a number"),
     ("translate(1,0,1);\rtranslate(1,0,-1);", 2, 15, r"velocity must be > 0"),  # a bare CR breaks lines too
     ("translate(1,0,1);\r\n\r\ntranslate(1,0,-1);", 3, 15, r"velocity must be > 0"),  # CRLF is one break
+    ("# start\rtranslate(1,0,-1);", 2, 15, r"velocity must be > 0"),  # a comment ends at a bare CR
     ("translate(1,0x1,1);", 1, 13, r"'0x1' is not a number"),
     ("translate(1,0,NaN);", 1, 15, r"velocity must be a finite number, got nan"),
     ("translate(-inf,0,1);", 1, 11, r"final_x must be a finite number, got -inf"),
@@ -382,7 +384,7 @@ def test_random_scripts_are_continuous_and_end_where_they_say(commands):
 
 def must_parse_or_raise(text: str) -> None:
     """Parse ``text`` and sample it; every error must name a line and column inside the text."""
-    lines = text.removeprefix("\ufeff").split("\n")
+    lines = re.split("\r\n|\r|\n", text.removeprefix("\ufeff"))  # LF, CR and CRLF break lines
     try:
         commands = parse(text)
     except ZCommandError as error:
