@@ -173,6 +173,21 @@ def test_the_shipped_benchmark_document_has_every_track_and_tuner():
     assert len(document["comparisons"]) == 4 * len(learned) and all("p_holm" in c for c in document["comparisons"])
 
 
+def test_the_readme_and_the_guide_show_the_shipped_benchmark_and_its_verdicts_follow_from_it():
+    from pathlib import Path
+
+    from baselines import benchmark_report, stats
+
+    root = Path(__file__).resolve().parents[2]
+    document = json.loads((root / "docs" / "benchmark" / "benchmark.json").read_text())
+    table = benchmark_report.headline(document)
+    assert (root / "docs" / "benchmark" / "headline.md").read_text() == table
+    for page in ("README.md", "docs/tuning.md"):
+        assert table.strip() in (root / page).read_text(), f"{page}'s table is not the shipped benchmark's"
+    for c in document["comparisons"]:  # the verdicts are the rule's, on the numbers shipped with them
+        assert c["verdict"] == stats.verdict(c["mean_difference"], c["p_holm"], c["ci90"]), c["track"]
+
+
 def test_train_cli_prints_only_json_on_stdout(tmp_path, capsys):
     code = cli.main(["train", "--algo", "ppo", "--total-timesteps", "64", "--n-envs", "1", "--vec-env", "dummy",
                      "--eval-freq", "100000", "--out", str(tmp_path / "run"), "--json"])
