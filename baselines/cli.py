@@ -209,9 +209,6 @@ def cmd_tune_rules(args: argparse.Namespace) -> int:
     from . import tuning
 
     out = Path(args.out)
-    if out.is_dir():
-        raise IsADirectoryError(21, f"--out {out} is a folder: give the JSON file to write", str(out))
-    check_writable(out.parent)  # an unwritable --out is an error before any work
     tracks = tuple(args.tracks.split(",")) if args.tracks else tuning.TUNED_TRACKS
     families = tuple(args.families.split(",")) if args.families else None
     document = tuning.tune_rules(tracks, families, out=out, log=_log, show_progress=_show_progress(args),

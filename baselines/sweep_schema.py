@@ -202,12 +202,21 @@ def _check_domain(key: str, domain: Any) -> None:
     if kind == "choice":
         return
     integer = kind in ("randint", "lograndint")
+    if not integer:  # YAML reads 1e-5 (no dot) as a string; the sweep reads it as a number too
+        args = [_number(v) if isinstance(v, str) else v for v in args]
     ok = all(not isinstance(v, bool) and isinstance(v, int if integer else (int, float)) and math.isfinite(v)
              for v in args)
     if not (ok and args[0] < args[1] and (not kind.startswith("log") or args[0] > 0)):
         what = "ints" if integer else "finite numbers"
         raise SweepError(f"space.{key}.{kind} takes [low, high], {what} with low < high"
                          f"{' and low > 0' if kind.startswith('log') else ''}, got {args!r}")
+
+
+def _number(text: str) -> float | str:
+    try:
+        return float(text)
+    except ValueError:
+        return text
 
 
 def _whole(what: str, value: Any, low: int, alternative: str = "") -> None:

@@ -52,7 +52,8 @@ from .runs import (  # noqa: F401  (re-exported: the run-folder API was train's)
     checkpoint_folders, eval_history, latest_checkpoint, prepare_run_folder, read_run_config, save_checkpoint,
 )
 from .threads import pin_torch_threads, pinned_for_children
-from .zoo import HYPERPARAMS_DIR, ZOO_KEYS, _python_literal, algorithms, load_hyperparams  # noqa: F401  (re-exported)
+from .zoo import (HYPERPARAMS_DIR, ZOO_KEYS, _python_literal, algorithms, check_algo_kwargs,  # noqa: F401  (re-exported)
+                  load_hyperparams, split_hyperparams)
 
 LEARNED_ACTION_RANGES = {"gamma_range": (0.0, 2.0 ** 0.5), "t_l_range": (0.1, 1.0)}
 """The learned tuners' action ranges: γ in [0, √2] (the paper's bound, eq. (18)) and T_L in
@@ -105,36 +106,6 @@ env gains ~5x from one jitted call for all sub-envs; the trial env's two passes 
 call (SAC and PPO with 2 envs, steady rate: median 1.18x and 1.22x subproc's steps/s; it also starts
 faster, no worker processes to spawn); the track env's four (the shipped PPO), whose paths differ in length,
 gain less (steady about 1.1x subproc's, 1.3x dummy's). Other ids step one after another ("dummy")."""
-
-
-def _algo_kwargs(hyperparams: dict[str, Any]) -> tuple[str, dict[str, Any], dict[str, Any] | None]:
-    """Split a zoo entry into (policy, algorithm kwargs, VecNormalize kwargs or None)."""
-    policy = hyperparams.get("policy", "MlpPolicy")
-    normalize = _python_literal(hyperparams.get("normalize", False), "normalize")
-    if normalize is True:
-        normalize = {}
-    kwargs = {k: v for k, v in hyperparams.items() if k not in ZOO_KEYS}
-    if "policy_kwargs" in hyperparams:
-        kwargs["policy_kwargs"] = _python_literal(hyperparams["policy_kwargs"], "policy_kwargs")
-    for key in ("learning_rate", "buffer_size", "learning_starts", "batch_size", "n_steps"):
-        if isinstance(kwargs.get(key), str):
-            kwargs[key] = float(kwargs[key])
-    for key in ("buffer_size", "learning_starts", "batch_size", "n_steps", "n_epochs", "train_freq", "gradient_steps"):
-        if isinstance(kwargs.get(key), float):
-            kwargs[key] = int(kwargs[key])
-    return policy, kwargs, (normalize or None) if normalize is not False else None
-
-
-def _check_algo_kwargs(algo_cls: type, kwargs: dict[str, Any], config: TrainConfig) -> None:
-    """ValueError naming the hyperparameters the algorithm does not take (and where they came from)."""
-    import inspect
-
-    known = set(inspect.signature(algo_cls.__init__).parameters) - {"self", "policy", "env"}
-    unknown = sorted(set(kwargs) - known)
-    if unknown:
-        source = f" (hyperparameters from {config.hyperparams_file})" if config.hyperparams_file else ""
-        raise ValueError(f"{algo_cls.__name__} takes no hyperparameter {', '.join(unknown)}{source}: the zoo's keys "
-                         f"are {', '.join(ZOO_KEYS)}, the rest go to {algo_cls.__name__}")
 
 
 def _leave_interrupts_to_the_parent(env: Any) -> Any:
@@ -390,8 +361,8 @@ def _train(config: TrainConfig, resume: bool, progress_bar: bool, callbacks: Seq
     except OSError as exc:
         raise type(exc)(exc.errno, f"cannot create the run folder {out}: {exc.strerror or exc}") from exc
     algo_cls = algorithms()[config.algo]
-    policy, algo_kwargs, normalize = _algo_kwargs(config.hyperparams)  # a bad entry: an error before config.json
-    _check_algo_kwargs(algo_cls, algo_kwargs, config)
+    policy, algo_kwargs, normalize = split_hyperparams(config.hyperparams)  # a bad entry: an error before config.json
+    check_algo_kwargs(algo_cls, algo_kwargs, config.hyperparams_file)
     write_json(out / "config.json", {**asdict(config), "versions": _versions()})
 
     set_random_seed(config.seed)

@@ -32,7 +32,7 @@ from odv_env.splits import sealed
 from odv_env.tracks import TRACKS
 
 from .episodes import run_track
-from .io import read_json, write_json
+from .io import check_writable, read_json, write_json
 from .parallel import progress
 from .rules import FAMILIES
 
@@ -148,6 +148,10 @@ def tune_rules(tracks: tuple[str, ...] = TUNED_TRACKS, families: tuple[str, ...]
     if unknown:
         raise ValueError(f"tune-rules: unknown track or family {unknown} (tracks {list(TUNED_TRACKS)}, "
                          f"families {list(FAMILIES)})")
+    if out is not None:  # a folder or an unwritable place is an error before any work
+        if Path(out).is_dir():
+            raise IsADirectoryError(21, f"--out {out} is a folder: give the JSON file to write", str(out))
+        check_writable(Path(out).parent)
     previous = read_json(out, "tuned rules") if out is not None and Path(out).exists() and not overwrite else {}
     if not isinstance(previous, dict):
         raise ValueError(f"{out}: not a tuned-rules cache (a JSON object with key and results)")

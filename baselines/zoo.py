@@ -1,4 +1,5 @@
-"""Hyperparameters in rl-baselines3-zoo's YAML format, and the algorithms `odv-ilc train` knows.
+"""Hyperparameters in rl-baselines3-zoo's YAML format (read, split into the policy, the algorithm's
+arguments and VecNormalize's, and checked against the algorithm), and the algorithms `odv-ilc train` knows.
 
 `baselines/hyperparams/<algo>.yml` is keyed by env id: `n_envs`, `n_timesteps`, `policy`,
 `normalize`, `policy_kwargs` as a Python expression string, everything else passed to the
@@ -14,7 +15,8 @@ from typing import Any
 
 import yaml
 
-__all__ = ["HYPERPARAMS_DIR", "ZOO_KEYS", "algorithm_names", "algorithms", "load_hyperparams"]
+__all__ = ["HYPERPARAMS_DIR", "ZOO_KEYS", "algorithm_names", "algorithms", "check_algo_kwargs", "load_hyperparams",
+           "split_hyperparams"]
 
 HYPERPARAMS_DIR = Path(__file__).parent / "hyperparams"
 ZOO_KEYS = ("n_envs", "n_timesteps", "policy", "normalize", "policy_kwargs", "env_wrapper", "frame_stack",
@@ -75,3 +77,33 @@ def _python_literal(text: Any, what: str) -> Any:
     except (SyntaxError, ValueError, TypeError) as exc:
         reason = "not Python" if isinstance(exc, SyntaxError) else "a name or call in it (no code is evaluated)"
         raise ValueError(f"{what} must be a literal or dict(...) of literals, got {text!r}: {reason}") from None
+
+
+def split_hyperparams(hyperparams: dict[str, Any]) -> tuple[str, dict[str, Any], dict[str, Any] | None]:
+    """Split a zoo entry into (policy, algorithm kwargs, VecNormalize kwargs or None)."""
+    policy = hyperparams.get("policy", "MlpPolicy")
+    normalize = _python_literal(hyperparams.get("normalize", False), "normalize")
+    if normalize is True:
+        normalize = {}
+    kwargs = {k: v for k, v in hyperparams.items() if k not in ZOO_KEYS}
+    if "policy_kwargs" in hyperparams:
+        kwargs["policy_kwargs"] = _python_literal(hyperparams["policy_kwargs"], "policy_kwargs")
+    for key in ("learning_rate", "buffer_size", "learning_starts", "batch_size", "n_steps"):
+        if isinstance(kwargs.get(key), str):
+            kwargs[key] = float(kwargs[key])
+    for key in ("buffer_size", "learning_starts", "batch_size", "n_steps", "n_epochs", "train_freq", "gradient_steps"):
+        if isinstance(kwargs.get(key), float):
+            kwargs[key] = int(kwargs[key])
+    return policy, kwargs, (normalize or None) if normalize is not False else None
+
+
+def check_algo_kwargs(algo_cls: type, kwargs: dict[str, Any], source: str | os.PathLike | None = None) -> None:
+    """ValueError naming the hyperparameters the algorithm does not take (and where they came from)."""
+    import inspect
+
+    known = set(inspect.signature(algo_cls.__init__).parameters) - {"self", "policy", "env"}
+    unknown = sorted(set(kwargs) - known)
+    if unknown:
+        where = f" (hyperparameters from {source})" if source else ""
+        raise ValueError(f"{algo_cls.__name__} takes no hyperparameter {', '.join(unknown)}{where}: the zoo's keys "
+                         f"are {', '.join(ZOO_KEYS)}, the rest go to {algo_cls.__name__}")

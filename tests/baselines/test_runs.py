@@ -126,7 +126,7 @@ def test_a_resumed_sac_run_continues_with_its_replay_buffer_and_optimiser_state(
     config = _config(out, total=48, algo="sac").resolve()
     from stable_baselines3 import SAC
 
-    policy, kwargs, _ = train._algo_kwargs(config.hyperparams)
+    policy, kwargs, _ = train.split_hyperparams(config.hyperparams)
     venv = train.make_vec_env(config.env_id, 1, 0, config.env_kwargs)
     model = SAC(policy, policy_io.wrap_with_normalizer(venv, state["normalizer"]), seed=0, **kwargs)
     training_state.restore_training_state(model, state)

@@ -63,6 +63,8 @@ def test_the_shipped_sweep_files_load():
     ({"kind": "search", "space": {"gamma": {"normal": [0, 1]}}}, "space.gamma"),
     ({"kind": "search", "space": {"lr": {"loguniform": [0, 1]}}}, r"space.lr.loguniform .* low > 0"),
     ({"kind": "search", "space": {"lr": {"uniform": [1, float("nan")]}}}, "space.lr.uniform"),
+    ({"kind": "search", "space": {"lr": {"loguniform": ["1e-3", "1e-5"]}}}, "space.lr.loguniform"),
+    ({"kind": "search", "space": {"lr": {"uniform": ["a", "b"]}}}, "space.lr.uniform"),
     ({"kind": "search", "space": {"n": {"randint": [8, 2]}}}, "space.n.randint"),
     ({"kind": "search", "space": {"lr": {"choice": [1]}}, "num_samples": 2.5}, "num_samples must be an int >= 1"),
     ({"seeds": [0, True]}, r"seeds\[1\] must be an int >= 0"),
