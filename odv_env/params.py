@@ -252,9 +252,10 @@ class OuterLoopParams:
     def __post_init__(self) -> None:
         for name in ("kp_per_s", "ki_per_s2"):
             values = getattr(self, name)
-            if len(values) != 3 or not all(not isinstance(v, (bool, np.bool_)) and math.isfinite(v) and v >= 0
-                                           for v in values):
+            numbers = tuple(_as_real(v) for v in values) if isinstance(values, (tuple, list)) else ()
+            if len(numbers) != 3 or not all(v is not None and v >= 0 for v in numbers):
                 raise ValueError(f"OuterLoopParams.{name} must be three finite values >= 0, got {values!r}")
+            object.__setattr__(self, name, numbers)
         _check_flags(self, "computed_torque_ff", "anti_windup")
 
 
@@ -415,15 +416,27 @@ def _check_non_negative(obj: object, name: str) -> None:
 
 
 def _check_number(obj: object, name: str, open_low: bool) -> None:
-    """A finite real number > 0 (or >= 0): not a bool; a NumPy scalar is stored as Python's number."""
+    """A finite real number > 0 (or >= 0), stored as Python's int or float (a NumPy scalar or a
+    subclass is converted; a bool, a string or an extended-precision float is refused)."""
     value = getattr(obj, name)
-    real = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
-    if not (real and math.isfinite(value) and (value > 0 if open_low else value >= 0)):
-        kind = "" if real else " (a real number)"
+    number = _as_real(value)
+    if number is None or not (number > 0 if open_low else number >= 0):
+        kind = "" if number is not None or _as_real(value, finite=False) is not None else " (a real number)"
         raise ValueError(f"{type(obj).__name__}.{name} must be finite and {'>' if open_low else '>='} 0{kind}, "
                          f"got {value!r}")
-    if type(value) not in (int, float):  # np.float64 is a float, but not Python's
-        object.__setattr__(obj, name, value.item())
+    object.__setattr__(obj, name, number)
+
+
+def _as_real(value: Any, finite: bool = True) -> int | float | None:
+    """`value` as Python's int or float when it is a real number of at most double precision (and
+    finite), else None."""
+    if isinstance(value, (bool, np.bool_)) or (isinstance(value, np.floating) and np.finfo(value).bits > 64):
+        return None
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)) and (math.isfinite(value) or not finite):
+        return float(value)
+    return None
 
 
 def _check_flags(obj: object, *names: str) -> None:

@@ -184,11 +184,11 @@ class ShardedILCVectorEnv(VectorEnv):
     def reset(self, *, seed: int | Sequence[int | None] | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         seeds = _seeds(seed, self.num_envs)
-        for s in seeds:  # a seed a sub-env would refuse, refused here before any shard runs
-            if s is not None:
-                seeding.np_random(s)
         options, mask = _reset_mask(options, self.num_envs)
         _check_started(mask, self._started)
+        for i, s in enumerate(seeds):  # a seed a sub-env to reset would refuse, refused before any shard runs
+            if s is not None and (mask is None or mask[i]):
+                seeding.np_random(s)
         payloads = []
         for start, stop in self._shards:
             part = dict(options) if options is not None else None

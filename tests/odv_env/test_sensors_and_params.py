@@ -82,6 +82,18 @@ def test_parameters_are_real_numbers_and_flags_are_bools():
     assert type(P.SimConfig(substeps=np.int64(4)).substeps) is int
     with pytest.raises(ValueError, match="SensorParams.markov_time_constant_s must be finite and > 0"):
         P.SensorParams(markov_time_constant_s=True)
+    import enum
+
+    class Count(enum.IntEnum):
+        SIX = 6
+
+    assert type(P.VehicleParams(mass_kg=Count.SIX).mass_kg) is int  # an int subclass is stored as an int
+    with pytest.raises(ValueError, match="mass_kg must be finite and > 0"):
+        P.VehicleParams(mass_kg=np.longdouble(680.0))  # more than double precision: not what the kernel takes
+    outer = P.OuterLoopParams(kp_per_s=(np.float32(2.0), 2, np.float64(4.5)))
+    assert outer.kp_per_s == (2.0, 2, 4.5) and all(type(v) in (int, float) for v in outer.kp_per_s)
+    with pytest.raises(ValueError, match="OuterLoopParams.kp_per_s must be three finite values >= 0"):
+        P.OuterLoopParams(kp_per_s=(1.0, "2", 3.0))
     assert P.OuterLoopParams(anti_windup=np.bool_(False)).anti_windup is False
 
 

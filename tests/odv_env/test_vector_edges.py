@@ -88,6 +88,9 @@ def test_the_sharded_env_refuses_a_bad_seed_before_any_shard_runs():
                 sharded.reset(seed=bad)
         assert sharded.get_attr("iteration") == (1, 1, 1, 1)  # no shard ran
         steps_agree(sharded, local, action)
+        mask = {"reset_mask": np.array([True, True, False, False])}  # the seeds of rows left out are not used
+        assert_same(sharded.reset(seed=[10, 11, -1, None], options=mask),
+                    local.reset(seed=[10, 11, -1, None], options=mask))
     finally:
         sharded.close()
         local.close()
