@@ -57,7 +57,6 @@ pin_threads(numba=False)  # before numpy loads: BLAS threads would only contend 
 
 import argparse  # noqa: E402
 import os  # noqa: E402
-import json  # noqa: E402
 import math  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
@@ -67,6 +66,7 @@ import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 
 import odv_env  # noqa: E402,F401  (registers the ids)
+from baselines.io import dumps  # noqa: E402
 
 ILC, ZPATH = "ODV-ZPathILC-v0", "ODV-ZPath-v0"
 TRACK = "ODV-ZPathILCTrack-v0"
@@ -291,15 +291,6 @@ def train_rate(run: str, vec_env: str, steps: int) -> tuple[float, float, float]
     return whole, (n1 - n0) / (t1 - t0), clock.collecting / (t1 - t0)
 
 
-def _finite(value):
-    """``value`` with every non-finite float as None (JSON has no inf: an unreachable need is null)."""
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_finite(v) for v in value]
-    return None if isinstance(value, float) and not math.isfinite(value) else value
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=3.0)
@@ -405,7 +396,7 @@ def main(argv: list[str] | None = None) -> int:
     report["load_average_end"] = os.getloadavg()
     say(f"load average (1, 5, 15 min): start {report['load_average_start']}, end {report['load_average_end']}")
     if args.json:
-        print(json.dumps(_finite(report), indent=2, allow_nan=False))
+        print(dumps(report, indent=2))  # strict JSON: an unreachable need (inf) is null
     return 0
 
 

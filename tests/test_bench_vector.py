@@ -95,7 +95,7 @@ def test_the_training_rows_need_uses_subprocs_step_and_batcheds_learning(monkeyp
 
 def test_the_json_report_has_no_infinities():
     report = {"need": math.inf, "rows": [1.0, math.nan, {"x": -math.inf}], "ok": 2}
-    assert bench_vector._finite(report) == {"need": None, "rows": [1.0, None, {"x": None}], "ok": 2}
+    assert json.loads(bench_vector.dumps(report)) == {"need": None, "rows": [1.0, None, {"x": None}], "ok": 2}
 
 
 @pytest.mark.slow
