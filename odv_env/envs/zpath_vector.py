@@ -234,9 +234,10 @@ class ZPathVectorEnv(SyncVectorEnv):
                         self._n[i] = self._k[i]  # nothing after a lost pass
                         infos = self._add_info(infos, {"reason": reason}, int(i))
         if any_reset:
-            for i in np.flatnonzero(autoreset).tolist():
-                ob, info = self.envs[i].reset()
-                self._adopt([i])
+            rows = np.flatnonzero(autoreset).tolist()
+            resets = [self.envs[i].reset() for i in rows]
+            self._adopt(rows)  # as reset does: the store grown once for the longest new path
+            for i, (ob, info) in zip(rows, resets):
                 obs[i] = ob
                 infos = self._add_info(infos, info, i)
         if self.render_mode == "human":

@@ -15,7 +15,7 @@ from .commands import COMMANDS, Command, Location, ZCommandError, _Command, _fir
 __all__ = ["parse"]
 
 _BOM = "\ufeff"
-_SPACE = re.compile(r"(?:\s+|#[^\r\n]*)*")  # a comment ends at LF, CR or CRLF (the breaks lines are counted by)
+_SPACE = re.compile(r"(?:\s+|#[^\r\n]*)*")  # a comment ends at a line break: LF, CR or CRLF, as lines are counted
 _NAME = re.compile(r"[A-Za-z][A-Za-z0-9_-]*")
 _WORD = re.compile(r"[^\s,();#]+")
 _NUMBER = re.compile(
