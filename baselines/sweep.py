@@ -298,6 +298,7 @@ def run_sweep(config: SweepConfig, out: str | os.PathLike, address: str | None =
     """
     say = log or (lambda message: None)
     require_ray(search=config.kind == "search")
+    config.check_hyperparams()  # a misspelled name fails here, not in every trial
     import ray
     from ray import tune
 

@@ -192,6 +192,25 @@ class SweepConfig:
         return self
 
 
+    def check_hyperparams(self) -> "SweepConfig":
+        """SweepError naming a hyperparameter an algorithm of the sweep does not take (from the zoo
+        YAML, the overrides or the search's `space`): `run_sweep` calls this before Ray starts, so a
+        misspelled name fails there, not in every trial. Imports stable-baselines3 (`validate` does not)."""
+        from .zoo import ZOO_KEYS, algorithms, check_algo_kwargs, load_hyperparams, split_hyperparams
+
+        trained = (self.algos if self.seeds else []) if self.kind == "matrix" else [self.algo]
+        for algo in trained:
+            overrides = self.hyperparams.get(algo, {}) if self.kind == "matrix" else self.hyperparams
+            searched = {key: None for key in self.space if key not in ZOO_KEYS} if self.kind == "search" else {}
+            try:
+                _, kwargs, _ = split_hyperparams({**load_hyperparams(algo, self.env_id), **overrides})
+                check_algo_kwargs(algorithms()[algo], {**kwargs, **searched},
+                                  f"sweep {self.name!r}: the zoo YAML, `hyperparams`{' and `space`' * bool(searched)}")
+            except (OSError, ValueError) as exc:
+                raise SweepError(str(exc)) from None
+        return self
+
+
 def _check_domain(key: str, domain: Any) -> None:
     if not (isinstance(domain, dict) and len(domain) == 1 and next(iter(domain)) in DOMAINS):
         raise SweepError(f"space.{key} must be one of {{{', '.join(f'{d}: [...]' for d in DOMAINS)}}}, got {domain!r}")

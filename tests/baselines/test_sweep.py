@@ -184,3 +184,26 @@ def test_a_tiny_search_reports_each_samples_hyperparameters(local_ray, tmp_path)
     assert document["best"]["auc"] == test_rows[0]["auc"]["mean"]
     assert "| trial | status | learning_rate | n_epochs | auc |" in sweep.markdown(document)
     assert io.StringIO((tmp_path / "search" / "sweep.csv").read_text()).readline().startswith("split,tuner")
+
+
+@pytest.mark.parametrize("data, message", [
+    ({"kind": "search", "name": "s", "algo": "ppo", "space": {"learning_rat": {"loguniform": [1e-5, 1e-3]}}},
+     r"PPO takes no hyperparameter learning_rat \(hyperparameters from sweep 's': the zoo YAML, `hyperparams` and "
+     r"`space`\)"),
+    ({"kind": "matrix", "name": "m", "algos": ["ppo", "sac"], "hyperparams": {"sac": {"n_step": 8}}},
+     r"SAC takes no hyperparameter n_step"),
+    ({"kind": "matrix", "name": "m", "algos": ["ppo"], "hyperparams": {"ppo": {"policy_kwargs": "dict(a=b)"}}},
+     r"policy_kwargs must be a literal"),
+])
+def test_a_hyperparameter_the_algorithm_does_not_take_stops_the_sweep_before_ray_starts(monkeypatch, data, message):
+    ray = pytest.importorskip("ray")
+    monkeypatch.setattr(sweep, "_init_ray", lambda *a: pytest.fail("Ray started"))
+    monkeypatch.setattr(ray, "is_initialized", lambda: False)
+    config = sweep.SweepConfig.from_dict(data)  # the file itself is fine: the names are checked against SB3
+    with pytest.raises(sweep.SweepError, match=message):
+        sweep.run_sweep(config, "unused")
+
+
+def test_the_shipped_sweeps_name_only_hyperparameters_their_algorithms_take():
+    for name in ("matrix", "ppo_search", "tiny"):
+        sweep.load_config(name).check_hyperparams()
