@@ -39,6 +39,8 @@ from typing import Any, Callable
 
 import numpy as np
 
+from odv_env.envs.vector import VECTOR_KWARGS
+
 from .io import atomic_path, dumps, read_json
 from .normalizer_io import NORMALIZER_FORMAT, VERSION, frozen_normalizer, normalizer_state
 from .normalizer_io import wrap_with_normalizer as wrap_with_normalizer  # re-exported: train resumes with it
@@ -50,8 +52,9 @@ SB3_MODEL, SB3_NORMALIZER = "model.zip", "vecnormalize.pkl"
 """stable-baselines3's own files (pickle-based): loaded only when trusted."""
 CLASS_MODULES = ("torch.nn.", "torch.optim.", "stable_baselines3.", "sb3_contrib.")
 """Where a class named in policy.json may come from (activation, optimiser, feature extractor)."""
-NOT_ENV_KWARGS = ("split", "scenario")
-"""Environment kwargs that choose where a policy is evaluated, not what it was trained on."""
+NOT_ENV_KWARGS = ("split", "scenario", *VECTOR_KWARGS)
+"""Environment kwargs that choose where a policy is evaluated, not what it was trained on, and how a
+batched env ran its sub-envs (``make_vec``'s ``workers``, ``num_threads``: not kwargs of one env)."""
 
 
 def policy_env_kwargs(env_kwargs: dict[str, Any]) -> dict[str, Any]:

@@ -91,8 +91,8 @@ class TrainConfig:
             self.n_envs = int(self.hyperparams.get("n_envs", 1))
         if self.total_timesteps < 1 or self.n_envs < 1:
             raise ValueError(f"total_timesteps and n_envs must be >= 1, got {self.total_timesteps}, {self.n_envs}")
-        if self.vec_env is None:
-            self.vec_env = DEFAULT_VEC_ENV.get(self.env_id, "dummy")
+        if self.vec_env is None:  # by the registered name: "odv_env:ODV-ZPathILC-v0" is that id too
+            self.vec_env = DEFAULT_VEC_ENV.get(self.env_id.rpartition(":")[2], "dummy")
         if self.vec_env not in VEC_ENVS:
             raise ValueError(f"vec_env must be one of {VEC_ENVS}, got {self.vec_env!r}")
         return self
@@ -126,24 +126,34 @@ def make_vec_env(env_id: str, n_envs: int, seed: int, env_kwargs: dict[str, Any]
     cores in one process) behind `baselines.vec_env.GymnasiumVecEnv` and `VecMonitor`; sub-env i
     sees what it sees in "dummy" (seed + i). "subproc": one process per env, started with 'spawn'
     (safe with numba's and torch's threads). "dummy": all envs in this process, one after another.
+    ``env_kwargs``' `odv_env.envs.vector.VECTOR_KWARGS` (``workers``, ``num_threads``) shape the
+    batched env only; the other kinds, one env per sub-env, leave them out.
     """
+    import importlib
+
     from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 
     import gymnasium as gym
 
     import odv_env
+    from odv_env.envs.vector import VECTOR_KWARGS
     from odv_env.tracks import TRACK_ENV_ID  # registers the track id, for every kind below
 
+    module, _, name = env_id.rpartition(":")  # Gymnasium's "module:id": import the module, then look the id up
+    if module:
+        importlib.import_module(module)
+    vector_kwargs = {k: env_kwargs[k] for k in VECTOR_KWARGS if k in env_kwargs}  # for make_vec alone:
+    env_kwargs = {k: v for k, v in env_kwargs.items() if k not in VECTOR_KWARGS}  # how it runs, not what
     if vec_env == "batched":
-        spec = gym.spec(env_id)
+        spec = gym.spec(name)
         if spec.vector_entry_point is None:
             raise ValueError(f"--vec-env batched needs an id with a native vector env (vector_entry_point), "
                              f"{env_id!r} has none: use subproc or dummy")
         from .vec_env import GymnasiumVecEnv
 
-        venv = GymnasiumVecEnv(gym.make_vec(env_id, num_envs=n_envs, vectorization_mode="vector_entry_point",
-                                            **env_kwargs))
+        venv = GymnasiumVecEnv(gym.make_vec(name, num_envs=n_envs, vectorization_mode="vector_entry_point",
+                                            **env_kwargs, **vector_kwargs))
         venv.seed(seed)
         venv.action_space.seed(seed)
         return VecMonitor(venv)

@@ -98,7 +98,11 @@ class PolicyTuner:
     def load(cls, path: str | Path, name: str | None = None, trust_pickle: bool = False) -> "PolicyTuner":
         """Load a policy folder (policy.json, policy.pt, vecnormalize.json: a run folder, its best/ or
         one of its checkpoints) without running any code from it. A stable-baselines3 run (model.zip,
-        vecnormalize.pkl) or .zip loads only with `trust_pickle` (pickle runs whatever is in it)."""
+        vecnormalize.pkl) or .zip loads only with `trust_pickle` (pickle runs whatever is in it).
+
+        Sets torch's intra-op threads to one for the whole process (``pin_torch_threads``), and
+        leaves them so: with more, a policy's sums reduce in a thread-dependent order, and its
+        actions would change in the last digits from run to run."""
         from . import policy_io
         from .threads import pin_torch_threads
 

@@ -14,12 +14,14 @@ kernel call) train SB3 models:
 * seeding: SB3's ``seed(s)`` stores s + i for the next reset; Gymnasium's ``reset(seed=[...])``
   takes them, so sub-env i sees what it sees in a ``DummyVecEnv`` made by ``make_vec_env(seed=s)``.
 
-``get_attr`` goes through the vector env's ``get_attr``; ``env_method`` and ``set_attr`` reach the
-named sub-environments themselves where the vector env holds them (``envs``), through their
-wrappers (``get_wrapper_attr``/``set_wrapper_attr``, Gymnasium's semantics: an attribute is set
-where it lives, a ``TrackEnv``'s inner env, say, where SB3's ``DummyVecEnv`` sets it on its outer
-``Monitor``), and otherwise go through the vector env's ``call``/``set_attr`` (over worker
-processes, ``make_vec(..., workers=W)``, all sub-envs at once, not some). Wrap it in
+``get_attr``, ``set_attr`` and ``env_method`` reach the named sub-environments (``indices``) as
+``DummyVecEnv`` does (``get_attr`` of a method returns it, uncalled), through their wrappers
+(``get_wrapper_attr``/``set_wrapper_attr``, Gymnasium's semantics: an attribute is set where it
+lives, a ``TrackEnv``'s inner env, say, where SB3's ``DummyVecEnv`` sets it on its outer
+``Monitor``): themselves where the vector env holds them (``envs``), through its ``reach`` over
+worker processes (``make_vec(..., workers=W)``: copies, and no methods by ``get_attr``), and for
+any other vector env through its ``get_attr``/``call``/``set_attr`` (all sub-envs at once; its
+``get_attr`` calls methods, Gymnasium's semantics). Wrap it in
 ``VecMonitor`` for episode statistics (SB3's ``make_vec_env`` puts a ``Monitor`` on each env; a
 vector env has none).
 """
@@ -34,6 +36,8 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from stable_baselines3.common.env_util import is_wrapped
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
+from odv_env.envs.vector import reach_sub_envs
+
 __all__ = ["GymnasiumVecEnv", "unbatch_infos"]
 
 
@@ -46,7 +50,7 @@ def unbatch_infos(infos: dict[str, Any], n: int) -> list[dict[str, Any]]:
         mask = infos.get("_" + key)
         if isinstance(value, dict):
             for i, sub in enumerate(unbatch_infos(value, n)):
-                if sub and (mask is None or mask[i]):
+                if mask[i] if mask is not None else sub:  # an empty dict the mask says a sub-env gave stays
                     out[i][key] = sub
             continue
         for i in range(n):
@@ -115,8 +119,21 @@ class GymnasiumVecEnv(VecEnv):
     def _pick(self, values: Sequence[Any], indices: VecEnvIndices) -> list[Any]:
         return [values[i] for i in self._get_indices(indices)]
 
+    def _reach(self, verb: str, name: str, indices: VecEnvIndices, args: Sequence[Any] = (),
+               kwargs: dict[str, Any] | None = None) -> list[Any] | None:
+        """``reach_sub_envs`` on the sub-envs ``indices`` where the vector env holds them or reaches
+        them by index (``reach``); None for a vector env that does neither."""
+        envs, picked = self._sub_envs(), list(self._get_indices(indices))
+        if envs is not None:
+            if hasattr(self.venv, "_sync"):  # the per-period env keeps its sub-envs' positions itself
+                self.venv._sync()
+            return reach_sub_envs(envs, picked, verb, name, args, kwargs)
+        reach = getattr(self.venv.unwrapped, "reach", None)
+        return None if reach is None else reach(picked, verb, name, args, kwargs)
+
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        return self._pick(self.venv.get_attr(attr_name), indices)
+        values = self._reach("get_attr", attr_name, indices)
+        return self._pick(self.venv.get_attr(attr_name), indices) if values is None else values
 
     def _sub_envs(self) -> list[Any] | None:
         """The sub-env objects (a SyncVectorEnv's ``envs``, as the in-process vector envs have), or
@@ -125,28 +142,22 @@ class GymnasiumVecEnv(VecEnv):
 
     def _all(self, indices: VecEnvIndices, what: str) -> None:
         if list(self._get_indices(indices)) != list(range(self.num_envs)):
-            raise NotImplementedError(f"{type(self.venv.unwrapped).__name__} keeps its sub-envs in shards, most in other processes: "
-                                      f"{what} reaches all of them at once (indices=None), not some")
+            raise NotImplementedError(f"{type(self.venv.unwrapped).__name__} neither holds its sub-envs (.envs) nor "
+                                      f"reaches them by index (.reach): {what} reaches all of them at once "
+                                      "(indices=None), not some")
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        envs = self._sub_envs()  # SyncVectorEnv's set_attr sets all; SB3 may name some
-        if envs is None:
+        if self._reach("set_attr", attr_name, indices, (value,)) is None:  # SyncVectorEnv's sets all; SB3 may name some
             self._all(indices, "set_attr")
             self.venv.set_attr(attr_name, [value] * self.num_envs)
-            return
-        for i in self._get_indices(indices):  # where the attribute lives (a TrackEnv's inner env, say), as
-            envs[i].set_wrapper_attr(attr_name, value)  # Gymnasium's set_attr and a sharded env's do
 
     def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
                    **method_kwargs: Any) -> list[Any]:
-        envs = self._sub_envs()
-        if envs is None:
+        values = self._reach("env_method", method_name, indices, method_args, method_kwargs)
+        if values is None:
             self._all(indices, "env_method")
-            return list(self.venv.call(method_name, *method_args, **method_kwargs))
-        if hasattr(self.venv, "_sync"):  # the per-period env keeps its sub-envs' positions itself
-            self.venv._sync()
-        # through wrappers (a track env's sub-envs are TrackEnvs), as DummyVecEnv and Gymnasium's call reach it
-        return [envs[i].get_wrapper_attr(method_name)(*method_args, **method_kwargs) for i in self._get_indices(indices)]
+            values = list(self.venv.call(method_name, *method_args, **method_kwargs))
+        return values
 
     def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
         envs = self._sub_envs()

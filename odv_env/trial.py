@@ -207,9 +207,9 @@ def run_ilc_batch(trajectory: TrajectoryLike, configs: Sequence[SimConfig], sche
     def one(r: int) -> None:
         try:
             histories[r] = ilc.run(batcher.trial(r), schedule, iterations, shape=(n, 3), dt=dt, learner=learner)
-        except BaseException as exc:  # noqa: BLE001 - re-raised in the caller below
-            batcher.finished(r, exc)
-            raise
+        except BaseException as exc:  # noqa: BLE001 - raised in the caller below (not here: a thread's
+            batcher.finished(r, exc)  # uncaught error would print its traceback besides, once per run)
+            return
         batcher.finished(r)
 
     threads = [threading.Thread(target=one, args=(r,), daemon=True) for r in range(len(configs))]

@@ -45,7 +45,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import CloudpickleWrapper, batch_space
 
 from .vector import ZPathILCVectorEnv
-from .vector_args import _action_rows, _check_count, _check_started, _reset_mask, _seeds
+from .vector_args import REACH_VERBS, _action_rows, _check_count, _check_started, _reset_mask, _seeds, reach_sub_envs
 
 __all__ = ["ShardedILCVectorEnv"]
 
@@ -114,6 +114,10 @@ class ShardedILCVectorEnv(VectorEnv):
 
     # ------------------------------------------------------------------ the protocol
 
+    def _ranges(self, shards: Sequence[int]) -> str:
+        """The sub-environments of ``shards``, as "0..3, 8..11"."""
+        return ", ".join(f"{self._shards[k][0]}..{self._shards[k][1] - 1}" for k in shards)
+
     def _dead(self, shard: int) -> RuntimeError:
         start, stop = self._shards[shard]
         process = self._processes[shard - 1]
@@ -138,8 +142,8 @@ class ShardedILCVectorEnv(VectorEnv):
         if self.closed:
             raise RuntimeError("ShardedILCVectorEnv is closed")
         if self._broken:
-            raise RuntimeError(f"ShardedILCVectorEnv was interrupted during {self._broken!r}: its workers may be "
-                               "mid-step; close it and make a new one")
+            raise RuntimeError(f"ShardedILCVectorEnv cannot go on after a {self._broken!r} that failed or was "
+                               "interrupted part-way (its shards may be at different steps): close it and make a new one")
         shards = range(len(self._shards))
         payload = [None if payloads is None else payloads[shard] for shard in shards]
         messages = {shard: ForkingPickler.dumps((command, payload[shard])) for shard in shards
@@ -211,13 +215,18 @@ class ShardedILCVectorEnv(VectorEnv):
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         rows = self._checked(actions)
-        try:
-            answers = self._gather("step", [rows[start:stop] for start, stop in self._shards])
-        except Exception as exc:
-            if self._broken or self.closed or not self._pipes:  # no workers: no other shard ran
-                raise
-            self._broken = "step"  # a shard failed (died, or refused what the checks here passed): the others ran
-            raise RuntimeError(f"a shard failed in a step the others ran; close this env: {exc}") from exc
+        answers, error = self._exchange("step", [rows[start:stop] for start, stop in self._shards])
+        if error is not None:
+            if not self._pipes:  # one shard, here: it failed as the in-process env does
+                raise error
+            # a shard failed (its worker died, or it refused what the checks here passed): the
+            # others stepped, so the sub-environments no longer share a step count
+            self._broken = "step"
+            failed = [k for k, answer in enumerate(answers) if answer is None]
+            ran = [k for k in range(len(self._shards)) if k not in failed]
+            raise RuntimeError(f"the step failed in sub-environments {self._ranges(failed)}"
+                               f"{f' (sub-environments {self._ranges(ran)} stepped)' if ran else ''}; "
+                               f"close this env: {error}") from error
         obs, rewards, terminations, truncations = (np.concatenate([a[k] for a in answers]) for k in range(4))
         self._autoreset = terminations | truncations
         infos: dict[str, Any] = {}
@@ -259,6 +268,25 @@ class ShardedILCVectorEnv(VectorEnv):
             raise ValueError(f"values must be a list or tuple with length equal to the number of environments "
                              f"({self.num_envs}), got length {len(values)}")
         self._gather("set_attr", [(name, list(values[a:b])) for a, b in self._shards])
+
+    def reach(self, indices: Sequence[int], verb: str, name: str, args: Sequence[Any] = (),
+              kwargs: dict[str, Any] | None = None) -> list[Any]:
+        """``odv_env.envs.vector_args.reach_sub_envs`` on the sub-environments ``indices`` (global,
+        in that order; negative ones count from the end), each shard doing its own: SB3's
+        ``get_attr``/``set_attr``/``env_method`` with ``indices`` (``baselines.vec_env``). The values
+        are copies; a method cannot travel from a worker, so ``get_attr`` of one is refused."""
+        if verb not in REACH_VERBS:
+            raise ValueError(f"verb must be one of {REACH_VERBS}, got {verb!r}")
+        n, picked = self.num_envs, []
+        for i in indices:
+            if isinstance(i, bool) or not isinstance(i, (int, np.integer)) or not -n <= i < n:
+                raise IndexError(f"sub-environment index {i!r} out of range for {n} sub-environments")
+            picked.append(int(i) % n)
+        shard_of = np.searchsorted([stop for _, stop in self._shards], picked, side="right")
+        payloads = [([i - start for i, s in zip(picked, shard_of) if s == k], verb, name, tuple(args), kwargs)
+                    for k, (start, _) in enumerate(self._shards)]
+        answers = [iter(values) for values in self._gather("reach", payloads)]
+        return [] if verb == "set_attr" else [next(answers[s]) for s in shard_of]
 
     def close_extras(self, **kwargs: Any) -> None:
         if getattr(self, "closed", True):
@@ -309,7 +337,7 @@ def _serve(pipe: Connection, env_fns: CloudpickleWrapper, first_index: int, num_
     while True:
         try:
             command, payload = pipe.recv()
-        except EOFError:  # the main process is gone
+        except (EOFError, ConnectionError):  # the main process is gone (closed, or killed: reset)
             break
         try:
             if command == "close":
@@ -321,13 +349,15 @@ def _serve(pipe: Connection, env_fns: CloudpickleWrapper, first_index: int, num_
                 raise failed  # type: ignore[misc]
             message = ForkingPickler.dumps(("ok", _answer(env, command, payload)))  # one that does not pickle: an error
         except Exception as exc:  # noqa: BLE001 -- sent to the main process, raised there
-            _send_error(pipe, exc)
-            continue
-        pipe.send_bytes(message)
+            message = _error_message(exc)
+        try:
+            pipe.send_bytes(message)
+        except (BrokenPipeError, ConnectionError):  # the main process went while this one worked
+            break
     pipe.close()
 
 
-_COPIED = ("describe", "call", "get_attr", "set_attr")
+_COPIED = ("describe", "call", "get_attr", "set_attr", "reach")
 """The commands whose payload and answer shard 0 gets as copies, as a worker does (the spaces
 too: seeding the vector env's spaces must not touch sub-environment 0's)."""
 
@@ -357,15 +387,23 @@ def _answer(env: ZPathILCVectorEnv, command: str, payload: Any) -> Any:
     if command == "set_attr":
         env.set_attr(*payload)
         return None
+    if command == "reach":
+        local, verb, name, args, kwargs = payload
+        values = reach_sub_envs(env.envs, local, verb, name, args, kwargs)
+        for i, value in zip(local, values):
+            if verb == "get_attr" and callable(value):
+                raise TypeError(f"get_attr({name!r}) of sub-environment {env.first_index + i}: a method, which cannot "
+                                "leave the worker process it lives in: call it with env_method")
+        return values
     raise RuntimeError(f"unknown command {command!r}")
 
 
-def _send_error(pipe: Connection, exc: Exception) -> None:
-    """Send ``exc`` if it survives a pickle round trip (some exception classes do not unpickle),
-    else a RuntimeError with its type and text."""
+def _error_message(exc: Exception) -> bytes:
+    """The message that sends ``exc`` if it survives a pickle round trip (some exception classes do
+    not unpickle), else a RuntimeError with its type and text."""
     try:
         message = ForkingPickler.dumps(("error", exc))
         ForkingPickler.loads(message)
     except Exception:  # noqa: BLE001
         message = ForkingPickler.dumps(("error", RuntimeError(f"{type(exc).__name__}: {exc}")))
-    pipe.send_bytes(message)
+    return bytes(message)

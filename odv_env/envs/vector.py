@@ -39,11 +39,16 @@ import ilc
 
 from ..trial import run_trials
 from .trial_to_trial import spectral_features
-from .vector_args import _action_rows, _check_count, _check_started, _reset_mask, _seeds
+from .vector_args import _action_rows, _check_count, _check_started, _reset_mask, _seeds, reach_sub_envs
 from .zpath_vector import ZPathVectorEnv  # re-exported: make_zpath_vector's env
 
-__all__ = ["ZPathILCVectorEnv", "ZPathVectorEnv", "ilc_vector_env", "make_zpath_ilc_vector", "make_zpath_vector"]
+__all__ = ["ZPathILCVectorEnv", "ZPathVectorEnv", "ilc_vector_env", "make_zpath_ilc_vector", "make_zpath_vector",
+           "reach_sub_envs", "VECTOR_KWARGS"]
 
+
+VECTOR_KWARGS = ("num_threads", "workers")
+"""The kwargs ``make_vec`` of ``ODV-ZPathILC-v0`` (and of the track env) takes besides the single
+env's: how the batched env runs its sub-environments, not what they are."""
 
 class ZPathILCVectorEnv(SyncVectorEnv):
     """N ``ZPathILCEnv`` sub-environments (or ``TrackEnv`` over one) whose passes run in one batched

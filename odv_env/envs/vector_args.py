@@ -61,3 +61,25 @@ def _action_rows(space: Any, actions: Any, n: int) -> list[Any]:
     if len(rows) != n:
         raise ValueError(f"actions must have one row per sub-environment ({n}), got {len(rows)}")
     return rows
+
+
+REACH_VERBS = ("get_attr", "set_attr", "env_method")
+"""What ``reach_sub_envs`` does: stable-baselines3's ``VecEnv`` methods of those names."""
+
+
+def reach_sub_envs(envs: Sequence[Any], indices: Sequence[int], verb: str, name: str, args: Sequence[Any] = (),
+                   kwargs: dict[str, Any] | None = None) -> list[Any]:
+    """SB3's ``get_attr`` (the attribute itself, a method uncalled), ``set_attr`` (``args`` = (value,))
+    or ``env_method`` on ``envs[i]`` for each i of ``indices`` in turn, as ``DummyVecEnv`` does them,
+    through the wrappers (``get_wrapper_attr``/``set_wrapper_attr``: an attribute is set where it
+    lives, a ``TrackEnv``'s inner env, say); one value per index (none for ``set_attr``)."""
+    if verb == "get_attr":
+        return [envs[i].get_wrapper_attr(name) for i in indices]
+    if verb == "set_attr":
+        (value,) = args
+        for i in indices:
+            envs[i].set_wrapper_attr(name, value)
+        return []
+    if verb == "env_method":
+        return [envs[i].get_wrapper_attr(name)(*args, **(kwargs or {})) for i in indices]
+    raise ValueError(f"verb must be one of {REACH_VERBS}, got {verb!r}")

@@ -116,7 +116,8 @@ def test_adapter_attributes_methods_seed_and_rendering():
 def test_unbatch_infos_follows_the_masks_and_nests():
     infos = {"a": np.array([1.0, 2.0]), "_a": np.array([True, False]),
              "s": {"x": np.array([3.0, 4.0]), "_x": np.array([False, True])}, "_s": np.array([True, True])}
-    assert unbatch_infos(infos, 2) == [{"a": 1.0}, {"s": {"x": 4.0}}]
+    # _s says sub-env 0 gave "s" too, with nothing in it (Gymnasium's _add_info of {}): kept, as DummyVecEnv shows it
+    assert unbatch_infos(infos, 2) == [{"a": 1.0, "s": {}}, {"s": {"x": 4.0}}]
 
 
 def test_subproc_workers_are_pinned_but_this_process_keeps_its_environment(monkeypatch):

@@ -133,3 +133,18 @@ def test_batched_learning_runs_equal_the_runs_on_their_own():
         np.testing.assert_array_equal([r.saturated for r in batched], [r.saturated for r in alone])
     with pytest.raises(ValueError, match="one per config"):
         odv_env.run_ilc_batch(traj, configs, ilc.PaperRule(), 1, seeds=[0, 1, 2])
+
+
+def test_a_failing_batched_run_raises_once_in_the_caller_with_no_thread_tracebacks(monkeypatch):
+    import threading
+
+    uncaught = []
+    monkeypatch.setattr(threading, "excepthook", uncaught.append)  # what prints a thread's uncaught error
+
+    class Failing:
+        def next_settings(self, history):
+            raise ValueError("no settings today")
+
+    with pytest.raises(ValueError, match="no settings today"):
+        odv_env.run_ilc_batch(odv_env.zpath(), [SimConfig()] * 3, Failing(), 1, learner=ilc.Learner())
+    assert uncaught == []

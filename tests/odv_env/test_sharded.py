@@ -126,9 +126,10 @@ def test_a_dead_worker_is_named():
     try:
         sharded.reset(seed=0)
         sharded._processes[0].kill()  # shard 1's worker (shard 0 runs here)
-        with pytest.raises(RuntimeError, match="worker of sub-environments 1..1 died"):
+        with pytest.raises(RuntimeError, match=r"failed in sub-environments 1\.\.1 \(sub-environments 0\.\.0 stepped\)"
+                                               r".*worker of sub-environments 1\.\.1 died"):
             sharded.step(np.zeros((2, 2), np.float32))
-        with pytest.raises(RuntimeError, match="interrupted during 'step'"):  # the other shard ran: not usable
+        with pytest.raises(RuntimeError, match="cannot go on after a 'step'"):  # the other shard ran: not usable
             sharded.step(np.zeros((2, 2), np.float32))
     finally:
         sharded.close()
@@ -165,7 +166,7 @@ def test_an_interrupted_step_leaves_an_env_that_says_so_and_closes():
         with pytest.raises(KeyboardInterrupt):
             sharded.step(np.zeros((2, 2), np.float32))
         sharded._pipes[0] = pipe
-        with pytest.raises(RuntimeError, match="interrupted during 'step'.*make a new one"):
+        with pytest.raises(RuntimeError, match="cannot go on after a 'step' that failed or was interrupted.*make a new one"):
             sharded.step(np.zeros((2, 2), np.float32))
     finally:
         sharded.close()
@@ -200,7 +201,7 @@ def test_what_does_not_pickle_and_a_failed_reset_leave_the_env_usable(pair):
     assert_same(sharded.step(actions), local.step(actions))
 
 
-def test_sb3_adapter_reaches_the_workers_sub_envs_all_at_once():
+def test_sb3_adapter_reaches_the_workers_sub_envs():
     venv = GymnasiumVecEnv(ShardedILCVectorEnv(mixed_fns()[:2], workers=2))
     try:
         venv.reset()
@@ -208,8 +209,8 @@ def test_sb3_adapter_reaches_the_workers_sub_envs_all_at_once():
         assert venv.get_attr("marker") == [4, 4]
         assert venv.env_method("settings_to_action", 0.5, 0.295)[1].tolist() == [-0.5, pytest.approx(-0.41)]
         assert venv.env_is_wrapped(gym.Wrapper) == [False, False]
-        with pytest.raises(NotImplementedError, match="all of them at once"):
-            venv.env_method("settings_to_action", 0.5, 0.295, indices=[1])
+        assert [a.tolist() for a in venv.env_method("settings_to_action", 0.5, 0.295, indices=[1])] == [
+            [-0.5, pytest.approx(-0.41)]]
     finally:
         venv.close()
 
