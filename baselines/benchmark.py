@@ -33,8 +33,8 @@ import ilc
 import odv_env
 
 from . import plots
-from .evaluate import (BEST_CONSTANT_GRID, ENV_ID, ITERATIONS, EnvFactory, Episode, best_constant, env_factory, evaluate, scenario_indices,
-                       summarise)
+from .evaluate import (ENV_ID, ITERATIONS, EnvFactory, Episode, best_constant, env_factory, evaluate,
+                       scenario_indices, summarise)
 from .io import write_json, write_text
 from .parallel import map_ordered, progress, ticker
 from .tuners import PolicyTuner, make_schedule_tuner
@@ -208,41 +208,40 @@ def run_benchmark(config: BenchmarkConfig, log: Any = None, out: Path | None = N
     policies = load_learned_tuners(config, say) if learned is None else learned
     models = {name: [str(run) for run in runs] for name, runs in learned_models(config).items()}
     say(f"benchmark: best constant by grid search on train ({config.best_constant_episodes} scenarios)")
-    grid_size = math.prod(len(v) for v in BEST_CONSTANT_GRID.values()) * config.best_constant_episodes
-    with progress(grid_size, "best constant: episodes", show_progress) as bar:
-        best = best_constant(config.best_constant_episodes, seed=0, iterations=it, cache=config.best_constant_cache,
-                             write_to=None if out is None else Path(out) / "best_constant.json", factory=factory,
-                             workers=workers, on_episode=ticker(bar))
+    best = best_constant(config.best_constant_episodes, seed=0, iterations=it, cache=config.best_constant_cache,
+                         write_to=None if out is None else Path(out) / "best_constant.json", factory=factory,
+                         workers=workers, show_progress=show_progress)
     best_pair = (best["best"]["gamma"], best["best"]["t_l"])
     rows, comparisons, curves, schedules = [], [], {}, {}
     tuners_per_split = 1 + (factory is None) + len(RULES) + sum(len(t) for t in policies.values())
-    bar = progress(sum(splits.values()) * tuners_per_split, "benchmark: episodes", show_progress)
-    tick = ticker(bar)
-    for split, count in splits.items():
-        say(f"benchmark: {split} split, {count} episodes per tuner")
-        results: dict[str, Any] = {"pi-only": pi_only_episodes(split, count, config.seed, it, factory, workers, tick)}
-        if factory is None:  # the computed-torque feedforward is the vehicle's
-            results["pi-ff"] = map_ordered(lambda job: pi_ff_episode(split, job[1], config.seed + job[0], it),
-                                           list(enumerate(scenario_indices(split, count))), workers, tick)
-        for name in RULES:
-            results[name] = evaluate(make_schedule_tuner(name, best_pair), split, count, config.seed, it, factory,
-                                     workers, tick)
-        for name, tuners in policies.items():
-            results[name] = [evaluate(tuner, split, count, config.seed, it, factory, workers, tick)
-                             for tuner in tuners]
-        for name, result in results.items():
-            learned = name.startswith("rl-")
-            episodes = [e for eps in result for e in eps] if learned else result
-            rows.append(result_row(name, split, result, it))
-            curves[(split, name)] = np.mean([e.ratio_curve(it) for e in episodes], axis=0)
-            if episodes[0].settings:
-                schedules[(split, name)] = [(float(np.mean([np.mean(e.settings[i]["gamma"]) for e in episodes
-                                                             if i < len(e.settings)])),
-                                             float(np.mean([np.mean(e.settings[i]["t_l"]) for e in episodes
-                                                            if i < len(e.settings)])))
-                                            for i in range(it)]
-        comparisons += compare(split, results, it)
-    bar.close()
+    # `with`: the bar is closed however this ends, so that Ctrl-C's message starts a line of its own
+    with progress(sum(splits.values()) * tuners_per_split, "benchmark: episodes", show_progress) as bar:
+        tick = ticker(bar)
+        for split, count in splits.items():
+            say(f"benchmark: {split} split, {count} episodes per tuner")
+            results: dict[str, Any] = {"pi-only": pi_only_episodes(split, count, config.seed, it, factory, workers,
+                                                                   tick)}
+            if factory is None:  # the computed-torque feedforward is the vehicle's
+                results["pi-ff"] = map_ordered(lambda job: pi_ff_episode(split, job[1], config.seed + job[0], it),
+                                               list(enumerate(scenario_indices(split, count))), workers, tick)
+            for name in RULES:
+                results[name] = evaluate(make_schedule_tuner(name, best_pair), split, count, config.seed, it, factory,
+                                         workers, tick)
+            for name, tuners in policies.items():
+                results[name] = [evaluate(tuner, split, count, config.seed, it, factory, workers, tick)
+                                 for tuner in tuners]
+            for name, result in results.items():
+                learned = name.startswith("rl-")
+                episodes = [e for eps in result for e in eps] if learned else result
+                rows.append(result_row(name, split, result, it))
+                curves[(split, name)] = np.mean([e.ratio_curve(it) for e in episodes], axis=0)
+                if episodes[0].settings:
+                    schedules[(split, name)] = [(float(np.mean([np.mean(e.settings[i]["gamma"]) for e in episodes
+                                                                 if i < len(e.settings)])),
+                                                 float(np.mean([np.mean(e.settings[i]["t_l"]) for e in episodes
+                                                                if i < len(e.settings)])))
+                                                for i in range(it)]
+            comparisons += compare(split, results, it)
     return {"rows": rows, "comparisons": comparisons, "best_constant": best["best"],
             "config": {"test_scenarios": config.test_scenarios, "paper_episodes": config.paper_episodes,
                        "seed": config.seed, "iterations": it,

@@ -14,7 +14,7 @@ import csv
 import io
 import warnings
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -23,6 +23,7 @@ import ilc
 from . import stats
 from .episodes import TrackEpisode
 from .io import write_json, write_text
+from .parallel import progress, ticker
 
 
 def score_matrix(episodes: Sequence[TrackEpisode], key: str = "final",
@@ -53,8 +54,12 @@ def _iterations_to_half(episodes: list[Any]) -> dict[str, Any]:
             "never_share": float(np.mean(~np.isfinite(values))) if values.size else None}
 
 
-def analyse(raw: dict[str, Any]) -> dict[str, Any]:
-    """The results document (JSON-ready, with the episodes kept aside under ``_episodes``)."""
+def analyse(raw: dict[str, Any], on_row: Callable[[], Any] | None = None) -> dict[str, Any]:
+    """The results document (JSON-ready, with the episodes kept aside under ``_episodes``).
+
+    `on_row` is called as each row (a tuner on a track) has its estimates: a progress bar. Each
+    row's bootstrap is seeded on its own (``stats.interval_estimates``), so computing them row by
+    row gives the numbers of one call per track."""
     reps = raw["config"]["reps"]
     default = raw["default_variant"]["tuner"]
     rows, comparisons, episodes = [], [], []
@@ -66,33 +71,31 @@ def analyse(raw: dict[str, Any]) -> dict[str, Any]:
         ref = next(r for r in track_rows if r["tuner"] == strongest)
         ref_matrix = score_matrix(ref["episodes"])
         matrices = {r["tuner"]: score_matrix(r["episodes"]) for r in track_rows}
-        auc = {r["tuner"]: score_matrix(r["episodes"], "auc") for r in track_rows}
-        estimates, auc_estimates = _estimates(matrices, reps), _estimates(auc, reps)
-        groups = sorted({e.group for r in track_rows for e in r["episodes"] if e.group})
-        group_estimates = {}
-        for g in groups:
-            cols = sorted({e.scenario for e in ref["episodes"] if e.group == g})
-            group_estimates[g] = _estimates({r["tuner"]: score_matrix(r["episodes"], scenarios=cols)
-                                             for r in track_rows}, reps)
+        groups = {g: sorted({e.scenario for e in ref["episodes"] if e.group == g})
+                  for g in sorted({e.group for r in track_rows for e in r["episodes"] if e.group})}
         for r in track_rows:
             name, eps = r["tuner"], r["episodes"]
+            estimates = _estimates({name: matrices[name]}, reps)[name]
+            auc_estimates = _estimates({name: score_matrix(eps, "auc")}, reps)[name]
+            group_estimates = {g: _estimates({name: score_matrix(eps, scenarios=cols)}, reps)[name]
+                               for g, cols in groups.items()}
             finals = [e.final for e in eps]
             seeds = sorted({e.training_seed for e in eps if e.training_seed is not None})
             out = {"track": track, "tuner": name, "kind": r["kind"], "split": r["split"],
                    "default": name == default, "strongest_rule": name == strongest,
-                   "iqm": estimates[name]["iqm"], "mean": estimates[name]["mean"],
+                   "iqm": estimates["iqm"], "mean": estimates["mean"],
                    # the v1 rows' fields, kept for readers of benchmark --json: the same mean estimate
-                   "final_sigma": {"mean": estimates[name]["mean"]["value"], "ci95": estimates[name]["mean"]["ci95"],
+                   "final_sigma": {"mean": estimates["mean"]["value"], "ci95": estimates["mean"]["ci95"],
                                    "estimator": "mean"},
                    "iterations_to_half": _iterations_to_half(eps),
-                   "auc": auc_estimates[name]["iqm"] | {"estimator": "iqm"},
+                   "auc": auc_estimates["iqm"] | {"estimator": "iqm"},
                    "prob_improvement": (None if name == strongest else
                                         stats.probability_of_improvement(matrices[name], ref_matrix, reps)),
                    "prob_improvement_against": strongest,
                    "diverged_share": float(np.mean([e.diverged for e in eps])),
                    "worst": float(np.max(finals)), "cvar10": stats.cvar(finals),
                    "episodes": len(eps), "seeds": len(seeds) or None,
-                   "groups": {g: {"iqm": ge[name]["iqm"], "mean": ge[name]["mean"]} for g, ge in group_estimates.items()}}
+                   "groups": {g: {"iqm": ge["iqm"], "mean": ge["mean"]} for g, ge in group_estimates.items()}}
             if seeds:
                 out["per_seed"] = [{"seed": s, "mean": float(np.mean([e.final for e in eps if e.training_seed == s])),
                                     "iqm": stats.iqm(np.array([[e.final for e in eps if e.training_seed == s]])),
@@ -103,6 +106,8 @@ def analyse(raw: dict[str, Any]) -> dict[str, Any]:
                     out[key] = r[key]
             rows.append(out)
             episodes += eps
+            if on_row is not None:
+                on_row()
         for name in [r["tuner"] for r in track_rows if r["kind"] == "learned"]:
             comparisons.append({"track": track, "learned": name, "rule": strongest, "default": name == default,
                                 **stats.paired(matrices[name], ref_matrix)})
@@ -276,7 +281,14 @@ def write_outputs(document: dict[str, Any], out: Path) -> dict[str, Any]:
 
 
 def run_and_write(config: Any, out: Path, log: Any = None, show_progress: bool = False) -> dict[str, Any]:
-    """Run the track benchmark (``baselines.benchmark_tracks.TrackBenchmarkConfig``), analyse, write."""
+    """Run the track benchmark (``baselines.benchmark_tracks.TrackBenchmarkConfig``), analyse, write.
+
+    `show_progress`: after the jobs' bar, one of the analysis (a step per row, then the figures and files)."""
     from .benchmark_tracks import run_benchmark
 
-    return write_outputs(analyse(run_benchmark(config, log=log, show_progress=show_progress)), Path(out))
+    raw = run_benchmark(config, log=log, show_progress=show_progress)
+    # `with`: the bar is closed however this ends, so that Ctrl-C's message starts a line of its own
+    with progress(len(raw["rows"]) + 1, "benchmark: analysis", show_progress) as bar:
+        document = analyse(raw, on_row=ticker(bar))
+        bar.set_description("benchmark: figures and files")
+        return write_outputs(document, Path(out))

@@ -16,6 +16,7 @@ import warnings
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
+from .cli_types import count_arg, model_count_arg, seed_arg
 from .io import check_writable, dumps, remove_stale_temp_files
 from .parallel import progress, ticker
 
@@ -138,15 +139,16 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from . import evaluate, tuners
 
     _warn_trust(args)
+    factory = evaluate.env_factory(args.env) if args.env else None  # a bad --env: an error before any work
     best = None
     if args.tuner == "best-constant":
-        best_result = evaluate.best_constant(cache=args.best_constant_cache)
+        best_result = evaluate.best_constant(cache=args.best_constant_cache, show_progress=_show_progress(args))
         best = (best_result["best"]["gamma"], best_result["best"]["t_l"])
     tuner = tuners.make_tuner(args.tuner, best, trust_pickle=args.trust_pickle)
-    _log(f"evaluate: {tuner.name} on {args.split}, {args.episodes} episodes, seed {args.seed}")
-    factory = evaluate.env_factory(args.env) if args.env else None
     evaluate.check_trained_here(tuner, factory)
     split = args.split if factory is None else "custom"
+    _log(f"evaluate: {tuner.name} on {split}{f' ({args.env})' if args.env else ''}, {args.episodes} episodes, "
+         f"seed {args.seed}")
     with progress(args.episodes, f"evaluate {tuner.name}: episodes", _show_progress(args)) as bar:
         episodes = evaluate.evaluate(tuner, split, args.episodes, args.seed, args.iterations, factory,
                                      on_episode=ticker(bar))
@@ -177,8 +179,9 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     config = make(**overrides, rules_only=args.rules_only, trust_pickle=args.trust_pickle, env=args.env)
     learned = benchmark.load_learned_tuners(config, log=_log)  # bad or missing policies: an error now
     out = _prepare_out(args.out)
-    document = benchmark.write_outputs(benchmark.run_benchmark(config, log=_log, out=out, learned=learned,
-                                                               show_progress=_show_progress(args)), out)
+    raw = benchmark.run_benchmark(config, log=_log, out=out, learned=learned, workers=args.workers,
+                                  show_progress=_show_progress(args))
+    document = benchmark.write_outputs(raw, out)
     _log(f"benchmark: wrote {args.out}/benchmark.json, .md, .csv and {len(document['figures'])} figures")
     _emit(args, document, benchmark.markdown(document))
     return 0
@@ -265,30 +268,6 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
-def _whole_number(text: str, low: int, hint: str = "") -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number >= {low}, got {text!r}") from None
-    if value < low:
-        raise argparse.ArgumentTypeError(f"must be >= {low}, got {value}{hint}")
-    return value
-
-
-def _count(text: str) -> int:
-    """A count of things or steps: zero of them would give no result (or divide by zero)."""
-    return _whole_number(text, 1)
-
-
-def _seed(text: str) -> int:
-    """A seed: numpy's generators and Gymnasium's reset take non-negative ones."""
-    return _whole_number(text, 0)
-
-
-def _model_count(text: str) -> int:
-    return _whole_number(text, 1, " (for the rule-based tuners alone use --rules-only)")
-
-
 ENV_HELP = ("another trial-to-trial environment instead of the vehicle's: a registered Gymnasium id, "
             "MODULE:FACTORY or FILE.py:FACTORY (e.g. docs/examples/linear_plant.py:make); the factory takes "
             "ODV-ZPathILC-v0's keyword arguments (odv_env.wrappers.TrialToTrial does)")
@@ -306,17 +285,17 @@ def build_parser() -> argparse.ArgumentParser:
         return sub.add_parser(name, parents=[common], **kwargs)
 
     p = add("reproduce", help="the paper's Table 1 and figures on the default vehicle")
-    p.add_argument("--seed", type=_seed, default=0, help="sensor-noise seed (pass i uses (seed, i))")
-    p.add_argument("--iterations", type=_count, default=5, help="ILC iterations after the first run")
-    p.add_argument("--long-iterations", type=_count, default=500, help="iterations of the long run")
+    p.add_argument("--seed", type=seed_arg, default=0, help="sensor-noise seed (pass i uses (seed, i))")
+    p.add_argument("--iterations", type=count_arg, default=5, help="ILC iterations after the first run")
+    p.add_argument("--long-iterations", type=count_arg, default=500, help="iterations of the long run")
     p.add_argument("--out", default="results/reproduce", help="folder for the JSON, Markdown and figures")
     p.add_argument("--json", action="store_true", help="print the result as one JSON document")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr (--json implies it)")
     p.set_defaults(handler=cmd_reproduce)
 
     p = add("sensitivity", help="every estimated parameter x0.8 and x1.25: sigma_0 and sigma_5/sigma_0")
-    p.add_argument("--seed", type=_seed, default=0, help="sensor-noise seed (pass i uses (seed, i))")
-    p.add_argument("--iterations", type=_count, default=5, help="ILC iterations after the first run")
+    p.add_argument("--seed", type=seed_arg, default=0, help="sensor-noise seed (pass i uses (seed, i))")
+    p.add_argument("--iterations", type=count_arg, default=5, help="ILC iterations after the first run")
     p.add_argument("--out", default="results/sensitivity", help="folder for the JSON, Markdown and tornado figures")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (also off with --json)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON document")
@@ -325,9 +304,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("train", help="train a learned tuner with stable-baselines3")
     p.add_argument("--algo", default=None, help="ppo (default), sac, a2c, td3, ddpg (and sb3-contrib's if installed)")
     p.add_argument("--env", default=None, help="Gymnasium id (default ODV-ZPathILC-v0)")
-    p.add_argument("--total-timesteps", type=_count, default=None, help="default: the YAML's n_timesteps")
-    p.add_argument("--seed", type=_seed, default=None, help="default 0")
-    p.add_argument("--n-envs", type=_count, default=None, help="default: the YAML's n_envs")
+    p.add_argument("--total-timesteps", type=count_arg, default=None, help="default: the YAML's n_timesteps")
+    p.add_argument("--seed", type=seed_arg, default=None, help="default 0")
+    p.add_argument("--n-envs", type=count_arg, default=None, help="default: the YAML's n_envs")
     p.add_argument("--out", default="runs/ppo", help="run folder (a new or empty one, unless --resume/--overwrite)")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--resume", action="store_true",
@@ -337,13 +316,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--variant", default=None, choices=("shared", "per-axis"), help="benchmark v2: train on "
                    "ODV-ZPathILCTrack-v0 with this action variant, checkpoint chosen on validation (baselines.selection)")
     p.add_argument("--hyperparams", default=None, help="zoo-format YAML (default baselines/hyperparams/<algo>.yml)")
-    p.add_argument("--eval-freq", type=_count, default=None, help="evaluate on `validation` every N steps (default 2000)")
-    p.add_argument("--eval-episodes", type=_count, default=None, help="episodes per evaluation (default 10)")
-    p.add_argument("--checkpoint-freq", type=_count, default=None, help="checkpoint every N steps (default 2000)")
+    p.add_argument("--eval-freq", type=count_arg, default=None, help="evaluate on `validation` every N steps (default 2000)")
+    p.add_argument("--eval-episodes", type=count_arg, default=None, help="episodes per evaluation (default 10)")
+    p.add_argument("--checkpoint-freq", type=count_arg, default=None, help="checkpoint every N steps (default 2000)")
     p.add_argument("--vec-env", choices=("batched", "subproc", "dummy"), default=None,
-                   help="batched: the native vector env on all cores (the default for both ids: fastest there, "
-                        "see the Speed guide, docs/speed.md); subproc: a process per env; dummy: one after another "
-                        "(the default for ids without a native vector env)")
+                   help="batched: the native vector env on all cores (the default for the three ids that have "
+                        "one, ODV-ZPath-v0, ODV-ZPathILC-v0 and ODV-ZPathILCTrack-v0: fastest there, see the Speed "
+                        "guide, docs/speed.md); subproc: a process per env; dummy: one after another (the default "
+                        "for the other ids)")
     p.add_argument("--json", action="store_true")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr (--json implies it)")
     p.set_defaults(handler=cmd_train)
@@ -353,9 +333,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="paper, adaptive, design, plain-update, constant:GAMMA,T_L, best-constant, or a policy folder")
     p.add_argument("--split", default="test", choices=("paper", "train", "test"))
     p.add_argument("--env", default=None, help=ENV_HELP + "; --split is then not used")
-    p.add_argument("--episodes", type=_count, default=20)
-    p.add_argument("--seed", type=_seed, default=1000, help="episode e uses reset(seed=seed + e)")
-    p.add_argument("--iterations", type=_count, default=10, help="K, updates per episode")
+    p.add_argument("--episodes", type=count_arg, default=20)
+    p.add_argument("--seed", type=seed_arg, default=1000, help="episode e uses reset(seed=seed + e)")
+    p.add_argument("--iterations", type=count_arg, default=10, help="K, updates per episode")
     p.add_argument("--best-constant-cache", default=None, help="JSON of a previous grid search")
     p.add_argument("--trust-pickle", action="store_true", help=TRUST_PICKLE_HELP)
     p.add_argument("--json", action="store_true")
@@ -377,13 +357,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "--env/--rules-only: 5 test scenarios, 2 paper episodes)")
     p.add_argument("--env", default=None, help=ENV_HELP + "; runs the single-split benchmark (v1): its one split, "
                                                           "custom, has --scenarios episodes")
-    p.add_argument("--scenarios", type=_count, default=None, help="scenarios per track (default 16; v1: 20)")
+    p.add_argument("--scenarios", type=count_arg, default=None, help="scenarios per track (default 16; v1: 20)")
     p.add_argument("--tracks", default=None, help="comma-separated tracks (default short,long,shift,stress)")
-    p.add_argument("--workers", type=_count, default=None, help="worker processes (default: every core)")
+    p.add_argument("--workers", type=count_arg, default=None, help="worker processes (default: every core)")
     p.add_argument("--no-oracle", action="store_true", help="leave out the hindsight oracle constant")
-    p.add_argument("--paper-episodes", type=_count, default=None, help="paper-split episodes (default 5)")
-    p.add_argument("--max-seeds", type=_model_count, default=None, help="models per algo (default all)")
-    p.add_argument("--seed", type=_seed, default=None, help="noise seed base (default 1000)")
+    p.add_argument("--paper-episodes", type=count_arg, default=None, help="paper-split episodes (default 5)")
+    p.add_argument("--max-seeds", type=model_count_arg, default=None, help="models per algo (default all)")
+    p.add_argument("--seed", type=seed_arg, default=None, help="noise seed base (default 1000)")
     p.add_argument("--policies", default=None, help="folder of <variant>/seed<k>/ runs (default: the shipped ones)")
     p.add_argument("--rules-only", action="store_true",
                    help="the single-split benchmark (v1) of the rule-based tuners alone")
@@ -407,7 +387,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="results and Tune experiment (default results/sweep/<name>)")
     p.add_argument("--address", default=None, help="join this Ray cluster ('auto', or the head's host:port); "
                                                    "default: start a local Ray")
-    p.add_argument("--num-cpus", type=_count, default=None, help="CPUs of the local Ray (default all)")
+    p.add_argument("--num-cpus", type=count_arg, default=None, help="CPUs of the local Ray (default all)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted sweep in --out")
     p.add_argument("--json", action="store_true")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr (--json implies it)")

@@ -31,7 +31,7 @@ import odv_env  # noqa: F401  (registers the environment ids)
 from odv_env.envs.zpath_ilc import UPDATES
 
 from .io import read_json, write_json
-from .parallel import map_ordered
+from .parallel import check_stopped, map_ordered, progress
 from .tuners import ScheduleTuner, Tuner, make_schedule_tuner
 
 ENV_ID = "ODV-ZPathILC-v0"
@@ -81,29 +81,53 @@ def env_factory(spec: str) -> EnvFactory:
     (imported; the current directory is searched too) or ``path/to/file.py:callable``. The callable
     takes the same keyword arguments as ``ODV-ZPathILC-v0`` (``odv_env.wrappers.TrialToTrial`` does)
     and returns the environment; it decides its own scenarios, ``reset(seed=...)`` its noise.
+    What goes wrong in the user's code (its import, the call, what it returns) is a ValueError
+    naming the spec.
     """
     if ":" not in spec:
         if spec not in gym.registry:
             raise ValueError(f"--env {spec!r}: not a registered Gymnasium id, nor MODULE:FACTORY or FILE.py:FACTORY")
-        return lambda **kwargs: gym.make(spec, **kwargs)
+        return _checked(spec, lambda **kwargs: gym.make(spec, **kwargs))
     module_name, _, attr = spec.rpartition(":")
     if module_name.endswith(".py"):
         path = Path(module_name)
         if not path.is_file():
             raise FileNotFoundError(2, f"--env {spec!r}: no file {path}", str(path))
-        module_spec = importlib.util.spec_from_file_location(path.stem, path)
-        module = importlib.util.module_from_spec(module_spec)
-        module_spec.loader.exec_module(module)
-    else:
-        if os.getcwd() not in sys.path:
-            sys.path.insert(0, os.getcwd())
-        try:
-            module = importlib.import_module(module_name)
-        except ImportError as exc:
-            raise ValueError(f"--env {spec!r}: cannot import {module_name!r} ({exc})") from exc
+    elif os.getcwd() not in sys.path:
+        sys.path.insert(0, os.getcwd())
+    try:
+        module = _import(module_name)
+    except Exception as exc:  # a syntax error, or anything its top level raises
+        raise ValueError(f"--env {spec!r}: cannot import {module_name!r} ({type(exc).__name__}: {exc})") from exc
     factory = getattr(module, attr, None)
     if not callable(factory):
         raise ValueError(f"--env {spec!r}: {module_name} has no callable {attr!r}")
+    return _checked(spec, factory)
+
+
+def _import(module_name: str) -> Any:
+    """A module by name, or from a file (``.py``)."""
+    if not module_name.endswith(".py"):
+        return importlib.import_module(module_name)
+    path = Path(module_name)
+    module_spec = importlib.util.spec_from_file_location(path.stem, path)
+    module = importlib.util.module_from_spec(module_spec)
+    module_spec.loader.exec_module(module)
+    return module
+
+
+def _checked(spec: str, make: Callable[..., Any]) -> EnvFactory:
+    """`make`, where raising or returning no environment is a ValueError naming `spec`."""
+    def factory(**kwargs: Any) -> gym.Env:
+        try:
+            env = make(**kwargs)
+        except Exception as exc:
+            raise ValueError(f"--env {spec!r}: making the environment raised {type(exc).__name__}: {exc}") from exc
+        if not all(callable(getattr(env, name, None)) for name in ("reset", "step", "close")):
+            raise ValueError(f"--env {spec!r}: the factory returned {type(env).__name__}, not an environment "
+                             "(with reset, step and close)")
+        return env
+
     return factory
 
 
@@ -137,6 +161,7 @@ def run_episode(tuner: Tuner, split: str, scenario: int, seed: int, iterations: 
         episode = Episode(tuner.name, split, scenario, seed, [_sigma_row(info)])
         done = False
         while not done:
+            check_stopped()  # a job of a map that has stopped (a failure elsewhere, Ctrl-C) ends here
             action = tuner.act(observation, env)
             observation, reward, terminated, truncated, info = env.step(action)
             episode.sigma.append(_sigma_row(info))
@@ -206,12 +231,14 @@ def code_fingerprint() -> str:
 def best_constant(episodes: int = 8, seed: int = 0, iterations: int = ITERATIONS,
                   grid: dict[str, Sequence[float]] | None = None, cache: str | Path | None = None,
                   write_to: str | Path | None = None, factory: EnvFactory | None = None,
-                  workers: int | None = None, on_episode: Callable[[], Any] | None = None) -> dict[str, Any]:
+                  workers: int | None = None, on_episode: Callable[[], Any] | None = None,
+                  show_progress: bool = False) -> dict[str, Any]:
     """Grid search of a constant (γ, T_L) on the `train` split, scored by the mean AUC.
 
     Uses train scenarios 0..episodes-1 (never `test`). With `cache`, a previous result for the same
     grid, episodes, seed and K is read from there instead of recomputed (the repository ships one,
     `baselines/policies/best_constant.json`); the result is written to `write_to` if given.
+    `on_episode` is called as each episode finishes; `show_progress`: a bar of them on stderr.
     """
     grid = grid or BEST_CONSTANT_GRID
     # the update the environment learns with, and the code of the model and the ILC, are part of the
@@ -227,12 +254,19 @@ def best_constant(episodes: int = 8, seed: int = 0, iterations: int = ITERATIONS
                 write_json(write_to, cached)
             return cached
     scores = []
-    for gamma, t_l in itertools.product(grid["gamma"], grid["t_l"]):
-        tuner = make_schedule_tuner(f"constant:{gamma},{t_l}")
-        summary = summarise(evaluate(tuner, "train", episodes, seed, iterations, factory, workers, on_episode),
-                            iterations)
-        scores.append({"gamma": gamma, "t_l": t_l, "auc": summary["auc"]["mean"],
-                       "final_sigma": summary["final_sigma"]["mean"], "diverged_share": summary["diverged_share"]})
+    pairs = list(itertools.product(grid["gamma"], grid["t_l"]))
+    with progress(len(pairs) * episodes, "best constant: episodes", show_progress) as bar:
+        def done() -> None:
+            bar.update(1)
+            if on_episode is not None:
+                on_episode()
+
+        for gamma, t_l in pairs:
+            tuner = make_schedule_tuner(f"constant:{gamma},{t_l}")
+            summary = summarise(evaluate(tuner, "train", episodes, seed, iterations, factory, workers, done),
+                                iterations)
+            scores.append({"gamma": gamma, "t_l": t_l, "auc": summary["auc"]["mean"],
+                           "final_sigma": summary["final_sigma"]["mean"], "diverged_share": summary["diverged_share"]})
     # Divergence disqualifies; among the rest the lowest AUC wins.
     best = min(scores, key=lambda s: (s["diverged_share"] > 0, s["auc"]))
     result = {"key": key, "best": {"gamma": best["gamma"], "t_l": best["t_l"]}, "scores": scores}

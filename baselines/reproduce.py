@@ -19,7 +19,7 @@ from odv_env import OuterLoopParams, SimConfig, Trial, feedforward_bounds
 
 from . import plots
 from .io import write_json, write_text
-from .parallel import map_ordered, progress, ticker
+from .parallel import check_stopped, map_ordered, progress, ticker
 from .tuners import PlainUpdateRule
 
 TABLE_1 = np.array([
@@ -69,16 +69,20 @@ def long_run_laws(config: SimConfig | None = None) -> dict[str, tuple[ilc.Schedu
 def run_ilc(trajectory: odv_env.Trajectory, schedule: ilc.Schedule, iterations: int, seed: int,
             config: SimConfig | None = None, learner: ilc.Learner | None = None,
             on_pass: Callable[[], Any] | None = None) -> tuple[ilc.History, Trial]:
-    """Run `iterations` ILC updates on the vehicle, pass i seeded by (seed, i); `on_pass` after each pass."""
+    """Run `iterations` ILC updates on the vehicle, pass i seeded by (seed, i); `on_pass` after each pass.
+
+    A run that is a job of `map_ordered` stops between passes once the map has stopped
+    (`baselines.parallel.check_stopped`)."""
     trial = Trial(trajectory, config or SimConfig(), seed=seed)
 
     def counted(u_ff: np.ndarray) -> tuple[np.ndarray, ...]:
+        check_stopped()
         result = trial(u_ff)
-        on_pass()
+        if on_pass is not None:
+            on_pass()
         return result
 
-    history = ilc.run(trial if on_pass is None else counted, schedule, iterations, shape=(trajectory.n, 3),
-                      dt=trajectory.dt, learner=learner)
+    history = ilc.run(counted, schedule, iterations, shape=(trajectory.n, 3), dt=trajectory.dt, learner=learner)
     return history, trial
 
 
@@ -89,14 +93,16 @@ def reproduce(seed: int = 0, iterations: int = 5, long_iterations: int = 500, wo
     The long runs (one per law, independent) run on `workers` threads (None: every core; see
     `baselines.parallel`), with the numbers of a sequential run; `show_progress`: a bar of passes."""
     laws = long_run_laws()
-    bar = progress(iterations + 1 + len(laws) * (long_iterations + 1), "reproduce: passes", show_progress)
-    tick = ticker(bar)
     trajectory = odv_env.zpath()
-    pi_only = odv_env.simulate_pass(trajectory, config=SimConfig(), seed=[seed, 0])
-    with_ff = odv_env.simulate_pass(trajectory, config=SimConfig(outer=OuterLoopParams(computed_torque_ff=True)),
-                                    seed=[seed, 0])
-
-    history, trial = run_ilc(trajectory, ilc.PaperRule(), iterations, seed, on_pass=tick)
+    # `with`: the bar is closed however this ends, so that Ctrl-C's message starts a line of its own
+    with progress(iterations + 1 + len(laws) * (long_iterations + 1), "reproduce: passes", show_progress) as bar:
+        tick = ticker(bar)
+        pi_only = odv_env.simulate_pass(trajectory, config=SimConfig(), seed=[seed, 0])
+        with_ff = odv_env.simulate_pass(trajectory, config=SimConfig(outer=OuterLoopParams(computed_torque_ff=True)),
+                                        seed=[seed, 0])
+        history, trial = run_ilc(trajectory, ilc.PaperRule(), iterations, seed, on_pass=tick)
+        histories = map_ordered(lambda law: run_ilc(trajectory, law[0], long_iterations, seed, learner=law[1],
+                                                    on_pass=tick)[0], list(laws.values()), workers)
     sigma = _in_degrees(history.sigma)
     rows = []
     for i, record in enumerate(history):
@@ -114,9 +120,6 @@ def reproduce(seed: int = 0, iterations: int = 5, long_iterations: int = 500, wo
     long_runs = {}
     long_sigma = {}
     long_u_ff = {}
-    histories = map_ordered(lambda law: run_ilc(trajectory, law[0], long_iterations, seed, learner=law[1],
-                                                on_pass=tick)[0], list(laws.values()), workers)
-    bar.close()
     for label, h in zip(laws, histories):
         s = _in_degrees(h.sigma)
         u_max = np.array([float(np.max(np.abs(r.u_ff))) for r in h])
