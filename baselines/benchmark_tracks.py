@@ -6,27 +6,34 @@ paper), the rule families tuned per track (``baselines.tuning``'s cache), norm-o
 hindsight oracle constant (tuned on each test scenario itself) and the learned tuners (one policy
 per variant and training seed, ``<policies>/ppo-<variant>/seed<k>/``). Jobs (a tuner on a track)
 run in worker processes on every core, each deterministic in its inputs, so the numbers do not
-depend on the number of workers. ``baselines.benchmark_report`` turns the episodes into the
-statistics, tables, figures and episodes.csv.
+depend on the number of workers. A failing job, Ctrl-C or a SIGTERM stops the other workers at
+once (and a worker whose parent died ends with it). ``baselines.benchmark_report`` turns the
+episodes into the statistics, tables, figures and episodes.csv.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
-from concurrent.futures import ProcessPoolExecutor
+import signal
+import sys
+import threading
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Iterator, Sequence
 
 import numpy as np
 
-from odv_env.tracks import TRACKS
+from odv_env.tracks import TRACK_ENV_ID, TRACKS
 
 from . import tuning
 from .episodes import TrackEpisode, run_track, run_track_episode
 from .io import read_json
 from .parallel import cores, progress
+from .policy_io import POLICY_FORMAT, POLICY_JSON, POLICY_WEIGHTS, LoadedPolicy, PolicyFormatError, _read_document
 from .rules import FAMILIES, untuned
+from .threads import pin_threads, pinned_for_children
 
 POLICIES_DIR = Path(__file__).parent / "policies"
 VARIANTS = ("ppo-shared", "ppo-per-axis", "ppo-shared-fine")
@@ -70,9 +77,16 @@ class TrackBenchmarkConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < (0 if name == "seed" else 1):
                 raise ValueError(f"TrackBenchmarkConfig.{name} must be an int >= 1, got {value!r}")
+        if self.workers is not None and (isinstance(self.workers, bool) or not isinstance(self.workers, int)
+                                         or self.workers < 1):
+            raise ValueError(f"TrackBenchmarkConfig.workers must be None (every core) or an int >= 1, "
+                             f"got {self.workers!r}")
         unknown = set(self.tracks) - set(TRACKS)
         if unknown:
             raise ValueError(f"unknown track(s) {sorted(unknown)}; the tracks are {list(TRACKS)}")
+        repeated = sorted({t for t in self.tracks if list(self.tracks).count(t) > 1})
+        if repeated:  # each copy would run every job again and count its episodes twice
+            raise ValueError(f"track(s) {repeated} given more than once; name each track once")
         self.policies = Path(self.policies)
 
     @classmethod
@@ -82,9 +96,23 @@ class TrackBenchmarkConfig:
                       **overrides})
 
 
+def check_policy_folder(folder: Path) -> None:
+    """PolicyFormatError naming the file unless ``folder`` holds a readable policy.json (format and
+    version) trained on the track env, beside its weights: cheap checks in this process, so a bad
+    policy fails now rather than in a worker after the dearer jobs."""
+    where = folder / POLICY_JSON
+    trained_on = _read_document(where, POLICY_FORMAT).get("env_id", LoadedPolicy.env_id)  # load_policy's default
+    if str(trained_on).split(":")[-1] != TRACK_ENV_ID:  # "module:id", as gymnasium.make takes it, is the same env
+        raise PolicyFormatError(f"{where} was trained on {trained_on}, where its actions mean other settings than "
+                                f"on {TRACK_ENV_ID}, the track benchmark's env: evaluate it on its own "
+                                f"(`odv-ilc evaluate {folder}`)")
+    if not (folder / POLICY_WEIGHTS).is_file():
+        raise PolicyFormatError(f"{where}: no {POLICY_WEIGHTS} beside it")
+
+
 def policy_runs(config: TrackBenchmarkConfig) -> dict[str, list[Path]]:
-    """Run folders per learned variant (``<policies>/<variant>/seed<k>/policy.json``); an error when
-    there is none."""
+    """Run folders per learned variant (``<policies>/<variant>/seed<k>/policy.json``), each checked
+    by `check_policy_folder`; an error when there is none."""
     found = {}
     for variant in config.variants:
         for folder in sorted((config.policies / variant).glob("seed*")):
@@ -97,6 +125,8 @@ def policy_runs(config: TrackBenchmarkConfig) -> dict[str, list[Path]]:
                       key=lambda p: int(p.name[4:]) if p.name[4:].isdigit() else 0)
         if config.max_seeds is not None:
             runs = runs[:config.max_seeds]
+        for folder in runs:
+            check_policy_folder(folder)
         if runs:
             found[variant] = runs
     if not found:
@@ -140,9 +170,31 @@ def default_variant(runs: dict[str, list[Path]]) -> dict[str, Any]:
 # ------------------------------------------------------------------------------------------- jobs
 
 
-def _init_worker() -> None:
-    for variable in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ[variable] = "1"
+def _init_worker(parent: int | None = None) -> None:
+    """A worker's start. Its thread counts come from the environment it inherited (`run_jobs`):
+    the spawned worker imported numpy and numba before this runs; `pin_threads` covers what
+    reads the variables later. Ctrl-C (the whole process group) is the parent's to handle: it
+    stops the workers itself. And the worker ends with its parent (`parent`, its pid)."""
+    pin_threads()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # blocked since its start (`_interrupts_held`)
+    if parent is not None and _end_with_parent() and os.getppid() != parent:
+        os._exit(1)  # the parent died before the kernel was told
+
+
+def _end_with_parent() -> bool:
+    """Have the kernel send this process SIGTERM when its parent dies (Linux's prctl
+    PR_SET_PDEATHSIG), even by SIGKILL; False where that is not available (then the parent's
+    cleanup is all there is)."""
+    if not sys.platform.startswith("linux"):
+        return False
+    import ctypes
+
+    try:
+        return ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0) == 0  # 1: PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # no libc, or one without prctl
+        return False
 
 
 def make_job_tuner(spec: tuple) -> tuple[Any, int | None]:
@@ -223,11 +275,63 @@ def _cost(job: dict[str, Any]) -> float:
     return k * len(job["scenarios"]) * weight
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM while the workers run: handled as Ctrl-C is (workers stopped; the CLI exits with 130)."""
+
+
+@contextlib.contextmanager
+def _sigterm_interrupts() -> Iterator[None]:
+    """Within the block, SIGTERM raises `Terminated` in the main thread, so the workers are stopped
+    (by default the main process would die at once and leave them running); the previous handler
+    after. Signals reach the main thread only: elsewhere nothing changes."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def terminated(signum: int, frame: Any) -> None:
+        raise Terminated(f"terminated by signal {signum}")
+
+    previous = signal.signal(signal.SIGTERM, terminated)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL if previous is None else previous)
+
+
+@contextlib.contextmanager
+def _interrupts_held() -> Iterator[None]:
+    """Within the block, SIGINT waits (blocked in this thread) until the block ends. The processes
+    started in it begin with SIGINT blocked: a Ctrl-C while a worker imports, before
+    `_init_worker` ignores it, would otherwise print a traceback from each worker."""
+    if not hasattr(signal, "pthread_sigmask"):  # not POSIX
+        yield
+        return
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
+def _stop(pool: ProcessPoolExecutor) -> None:
+    """Cancel the jobs not started and end the running ones, so that an error or an interrupt
+    surfaces now (leaving the pool as `with` does would wait for every job)."""
+    processes = list((pool._processes or {}).values())  # no public handle on the workers before 3.14
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        process.terminate()
+    for process in processes:
+        process.join(5)
+        if process.is_alive():
+            process.kill()
+            process.join()
+
+
 def run_jobs(jobs: list[dict[str, Any]], workers: int | None, show_progress: bool) -> list[list[TrackEpisode]]:
-    """Every job's episodes, in job order, on ``workers`` processes (spawned)."""
+    """Every job's episodes, in job order, on ``workers`` processes (spawned, one thread each)."""
     import multiprocessing
 
-    workers = cores() if workers is None else workers
+    workers = min(cores() if workers is None else workers, len(jobs))
     order = sorted(range(len(jobs)), key=lambda j: -_cost(jobs[j]))
     results: list[Any] = [None] * len(jobs)
     with progress(len(jobs), "benchmark: jobs (tuner x track)", show_progress) as bar:
@@ -236,14 +340,21 @@ def run_jobs(jobs: list[dict[str, Any]], workers: int | None, show_progress: boo
                 results[j] = run_job(jobs[j])
                 bar.update(1)
             return results
-        context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker) as pool:
-            futures = {pool.submit(run_job, jobs[j]): j for j in order}
-            from concurrent.futures import as_completed
-
-            for future in as_completed(futures):
-                results[futures[future]] = future.result()
-                bar.update(1)
+        pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                                   initializer=_init_worker, initargs=(os.getpid(),))
+        try:
+            with _sigterm_interrupts():
+                # Spawned workers import numpy (BLAS) and numba before any initializer runs: the
+                # variables must be in the environment they start with. They start in submit.
+                with pinned_for_children(), _interrupts_held():
+                    futures = {pool.submit(run_job, jobs[j]): j for j in order}
+                for future in as_completed(futures):
+                    results[futures[future]] = future.result()
+                    bar.update(1)
+        except BaseException:
+            _stop(pool)
+            raise
+        pool.shutdown()
     return results
 
 
