@@ -16,9 +16,17 @@ import warnings
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from .cli_types import count_arg, model_count_arg, seed_arg
-from .io import check_writable, dumps, remove_stale_temp_files
-from .parallel import progress, ticker
+from .threads import pin_threads
+
+# One BLAS/OpenMP thread for the command's process and every process it starts, set before numpy
+# loads (the imports below): the jobs, processes or threads, are the parallelism, and a BLAS
+# reduction's order follows its thread count, so the norm-optimal reference would otherwise give
+# other last digits with --workers 1 (in this process) than in the workers, and on other machines.
+pin_threads(numba=False)
+
+from .cli_types import count_arg, model_count_arg, seed_arg  # noqa: E402
+from .io import check_writable, dumps, remove_stale_temp_files  # noqa: E402
+from .parallel import progress, ticker  # noqa: E402
 
 Handler = Callable[[argparse.Namespace], int]
 USER_ERRORS = (OSError, ValueError)
@@ -103,9 +111,6 @@ def cmd_sensitivity(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from .threads import pin_threads
-
-    pin_threads(numba=False)  # before numpy loads: the envs are the parallelism
     from .train import TrainConfig, read_run_config, resume_config, train
 
     given = {field: getattr(args, option) for option, field in TRAIN_SETTINGS.items()}

@@ -231,3 +231,22 @@ def test_tune_rules_checks_its_arguments_before_touching_the_cache(tmp_path, cap
     assert str(blocker) in _one_error_line(capsys.readouterr().err, "tune-rules")
     assert cli.main(["tune-rules", "--out", str(tmp_path), "--families", "constant"]) == 2
     assert "is a folder" in _one_error_line(capsys.readouterr().err, "tune-rules")
+
+
+def test_the_command_pins_blas_to_one_thread_before_numpy_loads():
+    # A BLAS reduction's order follows its thread count: the norm-optimal reference gave other last
+    # digits with --workers 1 (this process) than in the (pinned) workers before.
+    import os
+    import subprocess
+    import sys
+
+    spy = ("import os, sys\n"
+           "class Spy:\n"
+           "    def find_spec(self, name, path=None, target=None):\n"
+           "        if name == 'numpy':\n"
+           "            print(os.environ.get('OPENBLAS_NUM_THREADS'), os.environ.get('OMP_NUM_THREADS'))\n"
+           "sys.meta_path.insert(0, Spy())\n"
+           "import baselines.cli\n")
+    env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")}
+    out = subprocess.run([sys.executable, "-c", spy], env=env, capture_output=True, text=True, check=True).stdout
+    assert out.split() == ["1", "1"]
