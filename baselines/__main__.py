@@ -1,5 +1,5 @@
-"""`python -m baselines` is the `odv-ilc` command line."""
+"""`python -m baselines` is the `odv-ilc` command line (`baselines.entry`)."""
 
-from .cli import main
+from .entry import main
 
 raise SystemExit(main())

@@ -316,15 +316,18 @@ def _interrupts_held() -> Iterator[None]:
 def _stop(pool: ProcessPoolExecutor) -> None:
     """Cancel the jobs not started and end the running ones, so that an error or an interrupt
     surfaces now (leaving the pool as `with` does would wait for every job)."""
+    from multiprocessing.connection import wait
+
     processes = list((pool._processes or {}).values())  # no public handle on the workers before 3.14
-    pool.shutdown(wait=False, cancel_futures=True)
     for process in processes:
         process.terminate()
+    # Wait on the sentinels, not join: the pool's own thread reaps the workers as they die, and a
+    # second reaper would see them as alive (ECHILD) and kill a pid that is no longer ours.
+    ended = set(wait([process.sentinel for process in processes], timeout=5))
     for process in processes:
-        process.join(5)
-        if process.is_alive():
+        if process.sentinel not in ended:
             process.kill()
-            process.join()
+    pool.shutdown(wait=True, cancel_futures=True)  # the pool's thread has reaped them when this returns
 
 
 def run_jobs(jobs: list[dict[str, Any]], workers: int | None, show_progress: bool) -> list[list[TrackEpisode]]:

@@ -1,4 +1,5 @@
-"""The `odv-ilc` command line (also `python -m baselines`).
+"""The `odv-ilc` command line (also `python -m baselines`; both start in `baselines.entry`, which
+pins BLAS/OpenMP to one thread before this module loads numpy).
 
 Subcommands print a human summary, or with `--json` one JSON document on stdout (strict JSON:
 NaN and infinities are null); progress and logs go to stderr. Files are written atomically under
@@ -16,17 +17,9 @@ import warnings
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from .threads import pin_threads
-
-# One BLAS/OpenMP thread for the command's process and every process it starts, set before numpy
-# loads (the imports below): the jobs, processes or threads, are the parallelism, and a BLAS
-# reduction's order follows its thread count, so the norm-optimal reference would otherwise give
-# other last digits with --workers 1 (in this process) than in the workers, and on other machines.
-pin_threads(numba=False)
-
-from .cli_types import count_arg, model_count_arg, seed_arg  # noqa: E402
-from .io import check_writable, dumps, remove_stale_temp_files  # noqa: E402
-from .parallel import progress, ticker  # noqa: E402
+from .cli_types import count_arg, model_count_arg, seed_arg
+from .io import check_writable, dumps, remove_stale_temp_files
+from .parallel import progress, ticker
 
 Handler = Callable[[argparse.Namespace], int]
 USER_ERRORS = (OSError, ValueError)

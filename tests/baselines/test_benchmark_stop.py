@@ -143,6 +143,10 @@ def test_a_failing_job_or_ctrl_c_stops_the_running_and_pending_jobs_at_once(tmp_
     _end(left)
     assert elapsed < SLEEP_S / 2, f"run_jobs raised after {elapsed:.1f} s: the other jobs ran first"
     assert not left, f"workers {left} still running after it raised"
+    import multiprocessing
+
+    # reaped once, by the pool's own thread: a second reaper saw them as alive and killed their pids
+    assert not multiprocessing.active_children(), "the stopped workers are still listed as children"
     # A worker whose job failed may take the next queued job before it is stopped, never the last one.
     assert len(list(tmp_path.glob("*.sleep"))) < 3, "the pending jobs ran after it raised"
 

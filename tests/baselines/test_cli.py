@@ -233,9 +233,10 @@ def test_tune_rules_checks_its_arguments_before_touching_the_cache(tmp_path, cap
     assert "is a folder" in _one_error_line(capsys.readouterr().err, "tune-rules")
 
 
-def test_the_command_pins_blas_to_one_thread_before_numpy_loads():
+def test_the_command_pins_blas_to_one_thread_before_numpy_loads_and_importing_it_does_not():
     # A BLAS reduction's order follows its thread count: the norm-optimal reference gave other last
-    # digits with --workers 1 (this process) than in the (pinned) workers before.
+    # digits with --workers 1 (this process) than in the (pinned) workers before. Importing the
+    # command line from one's own code must leave the process's threads alone.
     import os
     import subprocess
     import sys
@@ -244,9 +245,13 @@ def test_the_command_pins_blas_to_one_thread_before_numpy_loads():
            "class Spy:\n"
            "    def find_spec(self, name, path=None, target=None):\n"
            "        if name == 'numpy':\n"
-           "            print(os.environ.get('OPENBLAS_NUM_THREADS'), os.environ.get('OMP_NUM_THREADS'))\n"
-           "sys.meta_path.insert(0, Spy())\n"
-           "import baselines.cli\n")
+           "            print('numpy', os.environ.get('OPENBLAS_NUM_THREADS'), os.environ.get('OMP_NUM_THREADS'))\n"
+           "sys.meta_path.insert(0, Spy())\n")
     env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")}
-    out = subprocess.run([sys.executable, "-c", spy], env=env, capture_output=True, text=True, check=True).stdout
-    assert out.split() == ["1", "1"]
+
+    def first_line(code: str) -> list[str]:
+        run = subprocess.run([sys.executable, "-c", spy + code], env=env, capture_output=True, text=True)
+        return run.stdout.splitlines()[0].split()
+
+    assert first_line("sys.argv = ['odv-ilc', '--help']\nfrom baselines.entry import main\nmain()") == ["numpy", "1", "1"]
+    assert first_line("import baselines.cli") == ["numpy", "None", "None"]
