@@ -31,7 +31,8 @@ from . import tuning
 from .episodes import TrackEpisode, run_track, run_track_episode
 from .io import read_json
 from .parallel import cores, progress
-from .policy_io import POLICY_FORMAT, POLICY_JSON, POLICY_WEIGHTS, LoadedPolicy, PolicyFormatError, _read_document
+from .policy_io import (POLICY_FORMAT, POLICY_JSON, POLICY_WEIGHTS, LoadedPolicy, PolicyFormatError, _read_document,
+                        check_trained_on)
 from .rules import FAMILIES, untuned
 from .threads import pin_threads, pinned_for_children
 
@@ -102,10 +103,8 @@ def check_policy_folder(folder: Path) -> None:
     policy fails now rather than in a worker after the dearer jobs."""
     where = folder / POLICY_JSON
     trained_on = _read_document(where, POLICY_FORMAT).get("env_id", LoadedPolicy.env_id)  # load_policy's default
-    if str(trained_on).split(":")[-1] != TRACK_ENV_ID:  # "module:id", as gymnasium.make takes it, is the same env
-        raise PolicyFormatError(f"{where} was trained on {trained_on}, where its actions mean other settings than "
-                                f"on {TRACK_ENV_ID}, the track benchmark's env: evaluate it on its own "
-                                f"(`odv-ilc evaluate {folder}`)")
+    check_trained_on(str(where), trained_on, TRACK_ENV_ID,
+                     f", the track benchmark's env: evaluate it on its own (`odv-ilc evaluate {folder}`)")
     if not (folder / POLICY_WEIGHTS).is_file():
         raise PolicyFormatError(f"{where}: no {POLICY_WEIGHTS} beside it")
 

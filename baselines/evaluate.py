@@ -32,6 +32,7 @@ from odv_env.envs.zpath_ilc import UPDATES
 
 from .io import read_json, write_json
 from .parallel import check_stopped, map_ordered, progress
+from .policy_io import check_trained_on
 from .tuners import ScheduleTuner, Tuner, make_schedule_tuner
 
 ENV_ID = "ODV-ZPathILC-v0"
@@ -142,10 +143,9 @@ def _make_env(split: str, scenario: int, iterations: int, kwargs: dict[str, Any]
 def check_trained_here(tuner: Tuner, factory: EnvFactory | None) -> None:
     """ValueError for a learned tuner trained on another environment than the one its episodes
     would run on (``ENV_ID``; another plant, ``factory``, is the caller's to vouch for)."""
-    trained_on = getattr(tuner, "env_id", ENV_ID)
-    if factory is None and trained_on != ENV_ID:
-        raise ValueError(f"{tuner.name} was trained on {trained_on}, where its actions mean other settings than on "
-                         f"{ENV_ID}: evaluate it on its tracks (`odv-ilc benchmark --policies FOLDER`)")
+    if factory is None:
+        check_trained_on(tuner.name, getattr(tuner, "env_id", ENV_ID), ENV_ID,
+                         ": evaluate it on its tracks (`odv-ilc benchmark --policies FOLDER`)")
 
 
 def run_episode(tuner: Tuner, split: str, scenario: int, seed: int, iterations: int = ITERATIONS,

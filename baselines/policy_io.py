@@ -44,6 +44,7 @@ from odv_env.envs.vector import VECTOR_KWARGS
 from .io import atomic_path, dumps, read_json
 from .normalizer_io import NORMALIZER_FORMAT, VERSION, frozen_normalizer, normalizer_state
 from .normalizer_io import wrap_with_normalizer as wrap_with_normalizer  # re-exported: train resumes with it
+from .zoo import registered_id
 
 POLICY_FORMAT, TRAINING_FORMAT = "odv-ilc-policy", "odv-ilc-training-state"
 POLICY_JSON, POLICY_WEIGHTS, NORMALIZER_JSON = "policy.json", "policy.pt", "vecnormalize.json"
@@ -55,6 +56,14 @@ CLASS_MODULES = ("torch.nn.", "torch.optim.", "stable_baselines3.", "sb3_contrib
 NOT_ENV_KWARGS = ("split", "scenario", *VECTOR_KWARGS)
 """Environment kwargs that choose where a policy is evaluated, not what it was trained on, and how a
 batched env ran its sub-envs (``make_vec``'s ``workers``, ``num_threads``: not kwargs of one env)."""
+
+
+def check_trained_on(what: str, trained_on: str, env_id: str, hint: str) -> None:
+    """PolicyFormatError unless the policy ``what`` names was trained on ``env_id`` ("module:ID" is
+    ID): on another env its actions mean other settings. ``hint`` ends the message (where to go)."""
+    if registered_id(str(trained_on)) != registered_id(env_id):
+        raise PolicyFormatError(f"{what} was trained on {trained_on}, where its actions mean other settings than on "
+                                f"{env_id}{hint}")
 
 
 def policy_env_kwargs(env_kwargs: dict[str, Any]) -> dict[str, Any]:

@@ -27,6 +27,7 @@ from odv_env.tracks import TRACK_ENV_ID
 
 from .io import atomic_folder, write_json
 from .runs import eval_history
+from .zoo import registered_id
 
 TRAIN_HORIZON = (5, 50)
 """K per training episode, uniform: one policy for every track's K (10, 20, 50)."""
@@ -111,4 +112,4 @@ def validation_callback(out: Path, env_id: str, env_kwargs: dict[str, Any], eval
 
 
 def uses_validation(env_id: str) -> bool:
-    return env_id.split(":")[-1] == TRACK_ENV_ID
+    return registered_id(env_id) == TRACK_ENV_ID

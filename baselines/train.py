@@ -53,7 +53,7 @@ from .runs import (  # noqa: F401  (re-exported: the run-folder API was train's)
 )
 from .threads import pin_torch_threads, pinned_for_children
 from .zoo import (HYPERPARAMS_DIR, ZOO_KEYS, _python_literal, algorithms, check_algo_kwargs,  # noqa: F401  (re-exported)
-                  load_hyperparams, split_hyperparams)
+                  load_hyperparams, registered_id, split_hyperparams)
 
 LEARNED_ACTION_RANGES = {"gamma_range": (0.0, 2.0 ** 0.5), "t_l_range": (0.1, 1.0)}
 """The learned tuners' action ranges: γ in [0, √2] (the paper's bound, eq. (18)) and T_L in
@@ -92,7 +92,7 @@ class TrainConfig:
         if self.total_timesteps < 1 or self.n_envs < 1:
             raise ValueError(f"total_timesteps and n_envs must be >= 1, got {self.total_timesteps}, {self.n_envs}")
         if self.vec_env is None:  # by the registered name: "odv_env:ODV-ZPathILC-v0" is that id too
-            self.vec_env = DEFAULT_VEC_ENV.get(self.env_id.rpartition(":")[2], "dummy")
+            self.vec_env = DEFAULT_VEC_ENV.get(registered_id(self.env_id), "dummy")
         if self.vec_env not in VEC_ENVS:
             raise ValueError(f"vec_env must be one of {VEC_ENVS}, got {self.vec_env!r}")
         return self
@@ -140,9 +140,9 @@ def make_vec_env(env_id: str, n_envs: int, seed: int, env_kwargs: dict[str, Any]
     from odv_env.envs.vector import VECTOR_KWARGS
     from odv_env.tracks import TRACK_ENV_ID  # registers the track id, for every kind below
 
-    module, _, name = env_id.rpartition(":")  # Gymnasium's "module:id": import the module, then look the id up
-    if module:
-        importlib.import_module(module)
+    name = registered_id(env_id)
+    if name != env_id:  # Gymnasium's "module:id": import the module, then look the id up
+        importlib.import_module(env_id.rpartition(":")[0])
     vector_kwargs = {k: env_kwargs[k] for k in VECTOR_KWARGS if k in env_kwargs}  # for make_vec alone:
     env_kwargs = {k: v for k, v in env_kwargs.items() if k not in VECTOR_KWARGS}  # how it runs, not what
     if vec_env == "batched":

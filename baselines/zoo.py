@@ -16,7 +16,7 @@ from typing import Any
 import yaml
 
 __all__ = ["HYPERPARAMS_DIR", "ZOO_KEYS", "algorithm_names", "algorithms", "check_algo_kwargs", "load_hyperparams",
-           "split_hyperparams"]
+           "registered_id", "split_hyperparams"]
 
 HYPERPARAMS_DIR = Path(__file__).parent / "hyperparams"
 ZOO_KEYS = ("n_envs", "n_timesteps", "policy", "normalize", "policy_kwargs", "env_wrapper", "frame_stack",
@@ -24,6 +24,12 @@ ZOO_KEYS = ("n_envs", "n_timesteps", "policy", "normalize", "policy_kwargs", "en
 
 
 _ALGORITHMS = {"stable_baselines3": ("PPO", "SAC", "A2C", "TD3", "DDPG"), "sb3_contrib": ("TQC", "TRPO", "ARS")}
+
+
+def registered_id(env_id: str) -> str:
+    """``env_id`` as Gymnasium's registry (and the zoo's YAML) names it: ``"module:ID"``, which
+    ``gymnasium.make`` takes as "import module, then make ID", is ID."""
+    return env_id.rpartition(":")[2]
 
 
 def algorithm_names() -> list[str]:
@@ -58,7 +64,7 @@ def load_hyperparams(algo: str, env_id: str, path: str | os.PathLike | None = No
         entries = yaml.safe_load(file.read_text()) or {}
     except yaml.YAMLError as exc:
         raise ValueError(f"{file} is not valid YAML ({' '.join(str(exc).split())})") from None
-    key = env_id.split(":")[-1]
+    key = registered_id(env_id)
     if not isinstance(entries, dict) or not isinstance(entries.get(key), dict):
         known = sorted(entries) if isinstance(entries, dict) else []
         raise ValueError(f"{file} has no entry for {key!r}; it has {known}")

@@ -77,3 +77,13 @@ def test_the_batched_envs_own_kwargs_shape_only_it_and_stay_out_of_a_policys_env
         venv = train.make_vec_env(ILC, 2, 0, kwargs, kind)
         venv.close()
     assert policy_env_kwargs({**kwargs, "split": "train"}) == KWARGS  # what evaluate and resume make envs with
+
+
+def test_a_policy_trained_on_the_module_prefixed_id_is_evaluated_where_the_bare_id_is():
+    from types import SimpleNamespace
+
+    from baselines import evaluate
+
+    evaluate.check_trained_here(SimpleNamespace(name="rl", env_id="odv_env:ODV-ZPathILC-v0"), None)
+    with pytest.raises(ValueError, match="trained on ODV-ZPathILCTrack-v0"):
+        evaluate.check_trained_here(SimpleNamespace(name="rl", env_id="ODV-ZPathILCTrack-v0"), None)
