@@ -67,6 +67,7 @@ import numpy as np  # noqa: E402
 
 import odv_env  # noqa: E402,F401  (registers the ids)
 from baselines.io import dumps  # noqa: E402
+from sb3_clock import clock, rates  # noqa: E402
 
 ILC, ZPATH = "ODV-ZPathILC-v0", "ODV-ZPath-v0"
 TRACK = "ODV-ZPathILCTrack-v0"
@@ -220,42 +221,6 @@ def interleaved(meters: dict[str, Meter], seconds: float, rounds: int) -> dict[s
                    "x_single": float(np.median(np.divide(v, rates["single"])))} for name, v in rates.items()}
 
 
-def _clock():
-    """An SB3 callback that clocks a run: the time and step count at the first step (past
-    ``learning_starts``, SAC's warm-up of random actions without learning) and at the end of
-    learning, so that a run's steady rate leaves out what only its start and end cost (the warm-up,
-    the first reset, which loads the compiled kernel in every fresh subprocess worker, and closing
-    the envs); and, in between, the time spent collecting rollouts (policy and environment steps;
-    the rest is learning), SB3 calling ``_on_rollout_start``/``_on_rollout_end`` around every
-    collection. (Defined here, not at the top: SB3 loads torch, which the env figures do without.)"""
-    from stable_baselines3.common.callbacks import BaseCallback
-
-    class Clock(BaseCallback):
-        first: tuple[float, int] | None = None
-        last: tuple[float, int] | None = None
-        collecting = 0.0
-        _since: float | None = None
-
-        def _on_rollout_start(self) -> None:
-            self._since = time.perf_counter()
-
-        def _on_step(self) -> bool:  # past SAC's warm-up of random actions (no learning yet)
-            if self.first is None and self.num_timesteps > getattr(self.model, "learning_starts", 0):
-                self.first = (time.perf_counter(), self.num_timesteps)
-                self._since = self.first[0]  # the collection time counts from here too
-            return True
-
-        def _on_rollout_end(self) -> None:
-            if self.first is not None and self._since is not None:
-                self.collecting += time.perf_counter() - self._since
-            self._since = None
-
-        def _on_training_end(self) -> None:
-            self.last = (time.perf_counter(), self.num_timesteps)
-
-    return Clock()
-
-
 GOAL_X_SUBPROC = 1.5
 """Issue 11's goal for SAC and PPO training: ``--vec-env batched`` at this many times subproc's steps/s."""
 
@@ -280,15 +245,12 @@ def train_rate(run: str, vec_env: str, steps: int) -> tuple[float, float, float]
     algo, env_id, variant = TRAINING[run]
     envs = {} if variant is None else {"env_kwargs": variant_env_kwargs(variant),
                                        "eval_env_kwargs": variant_env_kwargs(variant, "validation")}
-    clock = _clock()
+    callback = clock()
     with tempfile.TemporaryDirectory() as out:
         config = train.TrainConfig(algo=algo, env_id=env_id, total_timesteps=steps, seed=0, out=out, vec_env=vec_env,
                                    eval_freq=10**9, checkpoint_freq=10**9, **envs)
-        whole = float(train.train(config, progress_bar=False, callbacks=[clock])["steps_per_s"])
-    if clock.first is None or clock.last is None:
-        raise RuntimeError(f"{run}/{vec_env}: no step past learning_starts in {steps} steps: raise --train-steps")
-    (t0, n0), (t1, n1) = clock.first, clock.last
-    return whole, (n1 - n0) / (t1 - t0), clock.collecting / (t1 - t0)
+        whole = float(train.train(config, progress_bar=False, callbacks=[callback])["steps_per_s"])
+    return (whole, *rates(callback, f"{run}/{vec_env} in {steps} steps"))
 
 
 def main(argv: list[str] | None = None) -> int:
