@@ -57,6 +57,9 @@ class Bounds:
                              "one per axis") from None
         if np.any(lo > hi):
             raise ValueError(f"Bounds need lower <= upper on every axis, got {self.lower!r} and {self.upper!r}")
+        if np.any(lo == np.inf) or np.any(hi == -np.inf):
+            raise ValueError(f"Bounds must admit a finite feedforward on every axis (lower < inf, upper > -inf), "
+                             f"got {self.lower!r} and {self.upper!r}")
         object.__setattr__(self, "lower", tuple(lo.tolist()) if lo.size > 1 else float(lo[0]))
         object.__setattr__(self, "upper", tuple(hi.tolist()) if hi.size > 1 else float(hi[0]))
 
@@ -108,7 +111,11 @@ def mask_feedback(u_fb: np.ndarray, mask: ArrayLike) -> np.ndarray:
 
     ``mask``: shape ``(n,)`` (all axes) or ``u_fb``'s; True where the feedback is learned from.
     """
-    m = np.asarray(mask, dtype=bool)
+    raw = np.asarray(mask)
+    if raw.dtype != bool and (raw.dtype.kind not in "iuf" or not np.isin(raw, (0, 1)).all()):
+        raise ValueError(f"mask must be boolean (or 0/1): True where the feedback is learned from; got dtype "
+                         f"{raw.dtype} with values other than 0 and 1")
+    m = raw.astype(bool)
     if m.shape == u_fb.shape[:1] and u_fb.ndim == 2:
         m = m[:, None]
     elif m.shape != u_fb.shape:

@@ -71,18 +71,29 @@ def convergence_rate(
     ``G_c`` is an array of complex values at ``omega`` or a callable of ω (rad/s). ``advance``
     (samples) multiplies L by e^{jω·advance·dt}, the phase lead of the non-causal shift of Sec. 4.
     ``response`` replaces H(ω, T_L) by another learning-filter response (an array at ``omega`` or a
-    callable), e.g. the exact discrete ``lsi2_response(ω, M, dt)`` or ``H**2`` for two passes.
+    callable), e.g. the exact discrete ``lsi2_response(ω, M, dt)`` or ``H**2`` for two passes; a
+    complex one (``ilc.frequency_response`` of a non-symmetric kernel) keeps its phase.
     """
     om = np.asarray(omega, dtype=float)
-    g = G_c(om) if callable(G_c) else G_c
-    g = np.asarray(g, dtype=complex)
+    gamma = float(check_real(gamma, "gamma"))
+    g = _at_omega(G_c(om) if callable(G_c) else G_c, om, "G_c")
     if response is None:
         L = H(om, t_l)
-    else:
-        L = np.asarray(response(om) if callable(response) else response, dtype=float)
+    else:  # complex, so that a non-symmetric filter's phase counts (a symmetric one's is real)
+        L = _at_omega(response(om) if callable(response) else response, om, "response")
     if advance:
         L = L * np.exp(1j * om * check_int(advance, "advance", low=-np.inf) * check_dt(dt))
     return np.abs(1.0 - gamma * L * g)
+
+
+def _at_omega(values: ArrayLike, omega: np.ndarray, name: str) -> np.ndarray:
+    """``values`` as complex numbers broadcastable to ``omega``'s shape, or a ValueError naming them."""
+    arr = np.asarray(values, dtype=complex)
+    try:
+        np.broadcast_shapes(arr.shape, omega.shape)
+    except ValueError:
+        raise ValueError(f"{name} has shape {arr.shape}, which does not match omega's {omega.shape}") from None
+    return arr
 
 
 def lsi2_bandwidth_root(passes: int = 1) -> float:
@@ -134,7 +145,7 @@ def dominant_frequency(
     """Frequency (rad/s) of the DFT magnitude peak of ``u_fb`` per axis, DC excluded.
 
     ``u_fb`` is ``(n,)`` or ``(n, n_axes)``; returns shape ``()`` or ``(n_axes,)``; NaN for an axis
-    with no variation (no peak to find). ``axis=1`` takes a 2-D ``u_fb`` as ``(n_axes, n)``, time
+    with no variation or with a non-finite sample (no peak to find). ``axis=1`` takes a 2-D ``u_fb`` as ``(n_axes, n)``, time
     along the rows (the same numbers, without a transposing copy when it is C-contiguous).
 
     * DC: the mean is removed before the DFT. On the DFT grid this only zeroes bin 0, so it is the
@@ -169,6 +180,9 @@ def dominant_frequency(
         raise ValueError(f"u_fb needs at least 3 samples for a spectral peak, got {n}")
     # time along contiguous rows (a copy): the reductions below are 10x cheaper
     rows = np.array(x.T, order="C", dtype=np.float32 if single else np.float64)
+    broken = ~np.isfinite(rows).all(axis=1)  # NaN/inf spoil the whole spectrum: no peak to report
+    if broken.any():
+        rows[broken] = 0.0
     if detrend == "constant":
         rows -= rows.mean(axis=1, keepdims=True)
     else:
@@ -190,7 +204,7 @@ def dominant_frequency(
     peak = 2.0 * np.pi * (position * (1.0 / (nfft * dt)))  # the bins' frequencies as np.fft.rfftfreq gives them, rad/s
     tol = 1e-12 * np.finfo(rows.dtype).eps / np.finfo(np.float64).eps  # rounding of the transform's precision
     flat = np.sqrt(power[np.arange(power.shape[0]), best]) <= tol * (1.0 + np.abs(rows).max(axis=1)) * n
-    peak = np.where(flat, np.nan, peak)
+    peak = np.where(flat | broken, np.nan, peak)
     return peak.reshape(shape[1:]) if len(shape) > 1 else peak.reshape(())
 
 
@@ -308,6 +322,14 @@ def estimate_G_c(
     ``min_coherence``, or where fewer than ``smooth_bins`` consecutive bins pass both tests.
 
     Inputs are ``(n,)`` or ``(n, n_axes)``; the result's ``value`` is always ``(n_freq, n_axes)``.
+
+    The DFT treats each pass as one period of a periodic signal, so the estimate holds only when
+    the pass is long against the loop's settling time (the response to the feedforward change must
+    die out within it). The mask cannot see a pass that is too short: the error is smooth across
+    bins, which stay coherent. For example, for an integrator with a 0.1 s lag under PI (kp = 2,
+    ki = 1; it settles in about 5 s), on a 6 s pass after an advanced LSI² update, 300 of the 301
+    bins pass the mask, and their median error is four times |G_c|. For short passes, use
+    :func:`identify_impulse_response` (time domain, from rest).
     """
     dt = check_dt(dt)
     smooth_bins = check_int(smooth_bins, "smooth_bins", low=1)
@@ -360,6 +382,15 @@ class ImpulseModel:
 
     impulse: np.ndarray
     dt: float = 0.01
+
+    def __post_init__(self) -> None:
+        impulse = np.asarray(self.impulse, dtype=float)
+        if impulse.ndim != 2 or impulse.shape[0] == 0 or impulse.shape[1] == 0:
+            raise ValueError(f"impulse must have shape (L, n_axes) with L, n_axes >= 1, got {impulse.shape}")
+        if not np.all(np.isfinite(impulse)):
+            raise ValueError("impulse must be finite")
+        object.__setattr__(self, "impulse", impulse)
+        object.__setattr__(self, "dt", check_dt(self.dt))
 
     @property
     def n_axes(self) -> int:

@@ -225,10 +225,19 @@ def _lsi2_group(learners: list[Learner], records: list[IterationRecord], setting
         if m is not None:
             mask[b] = m
         if learner.constraint is not None:
-            lower[b], upper[b] = learner.constraint.lower, learner.constraint.upper
+            bounds = learner.constraint
+            if np.size(bounds.lower) not in (1, a):
+                raise ValueError(f"Bounds have {np.size(bounds.lower)} axes but the feedforward has {a}")
+            lower[b], upper[b] = bounds.lower, bounds.upper
 
     def per_run(name: str) -> np.ndarray:
-        return np.stack([np.broadcast_to(getattr(s, name), (a,)) for s in settings])
+        rows = []
+        for s in settings:
+            value = getattr(s, name)
+            if value.size not in (1, a):
+                per_axis(value, a, name)  # raises the per-law path's error, naming the parameter
+            rows.append(np.broadcast_to(value, (a,)))
+        return np.stack(rows)
 
     new = lsi2_update(u_ff, u_fb, per_run("gamma"), per_run("t_l"), per_run("advance"), dt, filter, passes, edge,
                       mask=mask, lower=lower, upper=upper)

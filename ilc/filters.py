@@ -92,7 +92,9 @@ EDGES: tuple[str, ...] = ("odd", "fitted", "renormalise")
 # T_L <-> samples
 # --------------------------------------------------------------------------------------------
 def samples(t_l: float, dt: float = 0.01) -> int:
-    """M = T_L/T_s rounded to the nearest sample (eq. (4): T_L/T_s = M); T_L finite and >= 0."""
+    """M = T_L/T_s rounded to the nearest sample (eq. (4): T_L/T_s = M); T_L finite and >= 0.
+
+    A tie goes to the even M (``np.rint``): T_L = 0.005 s at dt = 0.01 s is M = 0, the plain update."""
     return int(np.rint(float(check_real(t_l, "t_l", low=0.0)) / check_dt(dt)))
 
 
@@ -246,9 +248,19 @@ def _reflect(x: np.ndarray, half: int, pivots: tuple[np.ndarray, np.ndarray]) ->
     return np.concatenate([left, x, right], axis=1)
 
 
+def _along(u: ArrayLike, axis: int) -> np.ndarray:
+    """``u`` as a float array with at least one sample along ``axis``, or a ValueError saying which."""
+    x = as_signal(u)
+    if isinstance(axis, bool) or not isinstance(axis, (int, np.integer)) or not -x.ndim <= axis < x.ndim:
+        raise ValueError(f"axis={axis!r} is out of range for a signal of {x.ndim} dimension(s)")
+    if x.shape[axis] == 0:
+        raise ValueError(f"the signal has no samples along axis {axis}")
+    return x
+
+
 def _rows(u: ArrayLike, axis: int) -> tuple[np.ndarray, tuple[int, ...]]:
     """``u`` with ``axis`` moved last and flattened to contiguous rows (k, n); also the moved shape."""
-    x = np.moveaxis(as_signal(u), axis, -1)
+    x = np.moveaxis(_along(u, axis), axis, -1)
     return np.ascontiguousarray(x.reshape(-1, x.shape[-1])), x.shape
 
 
@@ -308,8 +320,9 @@ def lsi2(u: ArrayLike, M: int, axis: int = 0, edge: Edge = "odd") -> np.ndarray:
     if edge == "renormalise":
         return _symmetric_fir(u, lsi2_kernel(M), axis, edge, f"lsi2 with M={M}")
     # one forward-backward pass of the length-2M+1 boxcar *is* eq. (4) (reflecting edges included)
-    _check_reflection(edge, 2 * M, np.shape(u)[axis] if np.ndim(u) else 1, f"lsi2 with M={M}")
-    return _boxcar_passes(u, 2 * M + 1, 1, axis, edge)
+    x = _along(u, axis)
+    _check_reflection(edge, 2 * M, x.shape[axis], f"lsi2 with M={M}")
+    return _boxcar_passes(x, 2 * M + 1, 1, axis, edge)
 
 
 def local_integration(u: ArrayLike, M: int, axis: int = 0, edge: Edge = "odd") -> np.ndarray:
@@ -338,7 +351,7 @@ def boxcar_filtfilt(u: ArrayLike, N: int, passes: int = 2, axis: int = 0, edge: 
     N = check_int(N, "N", low=1)
     passes = check_int(passes, "passes", low=0)
     check_choice(edge, "edge", ("odd", "fitted"))
-    x = as_signal(u)
+    x = _along(u, axis)
     n = x.shape[axis]
     if N > n:
         raise ValueError(f"N={N} must be at most the number of samples n={n}")
@@ -353,7 +366,7 @@ def advance(u: ArrayLike, steps: int, axis: int = 0) -> np.ndarray:
     A negative ``steps`` delays instead, holding the first sample.
     """
     steps = steps if type(steps) is int else check_int(steps, "steps", low=-np.inf)  # hot path: skip for ints
-    x = as_signal(u)
+    x = _along(u, axis)
     x = x if axis == 0 else np.moveaxis(x, axis, 0)
     n = x.shape[0]
     out = np.empty_like(x)
@@ -399,7 +412,12 @@ def boxcar_response(omega: ArrayLike, N: int, dt: float = 0.01) -> np.ndarray:
 
 
 def lsi2_response(omega: ArrayLike, M: int, dt: float = 0.01) -> np.ndarray:
-    """Exact response of eq. (4): (sin((2M+1)ωdt/2)/((2M+1) sin(ωdt/2)))² ≈ H(ω, M·dt)."""
+    """Exact response of eq. (4): (sin((2M+1)ωdt/2)/((2M+1) sin(ωdt/2)))² ≈ H(ω, M·dt).
+
+    Closer still is H(ω, (M + ½)·dt): the 2M+1 samples of the boxcar span (2M+1)·dt, half a sample
+    more than the paper's T_L = M·dt on each side. The design formulas (``ilc.design``) take the
+    paper's convention, so the realised half-energy point sits at about M/(M + ½) of the designed
+    one: 0.70 of it for M = 1, 0.91 for M = 5, 0.98 for M = 30."""
     M = check_int(M, "M", low=0)
     return boxcar_response(omega, 2 * M + 1, dt) ** 2
 

@@ -53,11 +53,16 @@ def _set(obj: object, name: str, value: object) -> None:
 
 
 def _columns(u_ff: ArrayLike, u_fb: ArrayLike) -> tuple[np.ndarray, np.ndarray, tuple[int, ...]]:
-    """A trial's ``u_ff`` and ``u_fb`` as (n, n_axes) columns, checked to match; also their shape."""
+    """A trial's ``u_ff`` and ``u_fb`` as (n, n_axes) columns, checked to match and to be finite;
+    also their shape."""
     ff, shape = as_columns(u_ff, "u_ff")
     fb, fb_shape = as_columns(u_fb, "u_fb")
     if fb_shape != shape:
         raise ValueError(f"u_ff and u_fb must have the same shape, got {shape} and {fb_shape}")
+    for name, x in (("u_ff", ff), ("u_fb", fb)):  # a NaN would spread through the filter's running sums
+        if not np.isfinite(x).all():
+            k, j = np.argwhere(~np.isfinite(x))[0]
+            raise ValueError(f"{name} must be finite; sample {k} of axis {j} is {x[k, j]}")
     return ff, fb, shape
 
 
@@ -302,7 +307,11 @@ class QFilteredPType(_AdvancedUpdate):
         if not fc < nyquist:
             raise ValueError(f"cutoff_hz must be in (0, {nyquist:g}) Hz for dt={dt:g} s, got {fc:g}")
         sos = scipy.signal.butter(self.order, fc, btype="low", output="sos", fs=1.0 / dt)
-        return scipy.signal.sosfiltfilt(sos, u_next, padtype="odd")
+        try:
+            return scipy.signal.sosfiltfilt(sos, u_next, padtype="odd")
+        except ValueError as exc:  # scipy's "padlen" message names none of this law's parameters
+            raise ValueError(f"QFilteredPType(order={self.order}): a trial of {u_next.shape[0]} samples is too short "
+                             f"for the Q-filter's edge padding ({exc})") from None
 
 
 @dataclass(frozen=True, eq=False)

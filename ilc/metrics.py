@@ -67,7 +67,9 @@ def _column_metrics(e: np.ndarray) -> np.ndarray:
 def _metrics(error: ArrayLike) -> np.ndarray | None:
     """:func:`_column_metrics` of a (n,) or (n, a) error, shaped (3,) or (3, a); None for other shapes."""
     e = as_signal(error, "error")
-    if e.ndim > 2 or e.shape[0] == 0:
+    if e.shape[0] == 0:
+        raise ValueError("error must contain at least one sample (a pass of n >= 1 samples)")
+    if e.ndim > 2:
         return None
     out = _column_metrics(e.reshape(e.shape[0], -1))
     return out[:, 0] if e.ndim == 1 else out

@@ -126,8 +126,8 @@ class PaperRule:
     ``gamma_later``; MATLAB ``filtfilt`` with a boxcar of ``N`` samples applied ``passes`` times;
     phase advance ``advance`` samples. All axes alike.
 
-    N must be an integer in [40, 80] (the paper: "from 40 to 80"); it becomes T_L = (N-1)·dt/2,
-    which :class:`ilc.laws.LSI2` turns back into exactly N (even N included).
+    N is a whole number of samples, >= 1 (the paper: "from 40 to 80 or even larger"); it becomes
+    T_L = (N-1)·dt/2, which :class:`ilc.laws.LSI2` turns back into exactly N (even N included).
     """
 
     gamma_first: float = 0.5
@@ -140,7 +140,7 @@ class PaperRule:
     def __post_init__(self) -> None:
         check_real(self.gamma_first, "gamma_first", low=0.0)
         check_real(self.gamma_later, "gamma_later", low=0.0)
-        check_int(self.N, "N", low=40, high=80)
+        check_int(self.N, "N", low=1)
         check_int(self.advance, "advance", low=0)
         check_int(self.passes, "passes", low=1)
         check_choice(self.edge, "edge", ("odd", "fitted"))

@@ -65,6 +65,8 @@ class Settings:
         passes = default_passes(self.filter) if self.passes is None else self.passes
         object.__setattr__(self, "passes", check_int(passes, "passes", low=1))
         check_choice(self.edge, "edge", EDGES)
+        if self.filter == "filtfilt" and self.edge == "renormalise":  # LSI2's rule, before the first update
+            raise ValueError("edge='renormalise' exists for filter='eq4' only; filtfilt reflects ('odd' or 'fitted')")
 
     @property
     def n_axes(self) -> int:

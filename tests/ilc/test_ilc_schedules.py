@@ -74,11 +74,11 @@ def test_paper_rule_gamma_half_then_quarter_and_exact_N() -> None:
     np.testing.assert_allclose(first.law().update(u_ff, u_fb, DT), expect, atol=1e-12)
 
 
-@pytest.mark.parametrize("N", [39, 81, 60.5, -60])
+@pytest.mark.parametrize("N", [0, 60.5, -60])
 def test_paper_rule_N_range(N) -> None:
     with pytest.raises(ValueError, match=r"N must be"):
         PaperRule(N=N)
-    PaperRule(N=40), PaperRule(N=80)
+    PaperRule(N=39), PaperRule(N=40), PaperRule(N=80), PaperRule(N=81)  # "from 40 to 80 or even larger"
 
 
 def test_adaptive_rule_raises_gamma_while_falling_and_lowers_it_while_rising() -> None:
