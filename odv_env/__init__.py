@@ -8,7 +8,7 @@ as the `trial(u_ff) -> (error, u_fb)` callable of `ilc.run` (`run_ilc_batch`: ma
 at once, their passes batched). The sensor-noise models are `odv_env.sensors`. Scenarios (`odv_env.scenarios`: the
 paper's Z-path and the generated train and test splits) feed the two Gymnasium environments
 (`odv_env.envs`), registered on import as `ODV-ZPath-v0` (one pass per episode) and
-`ODV-ZPathILC-v0` (trial to trial).
+`ODV-ZPathILC-v0` (trial to trial), with benchmark v2's `ODV-ZPathILCTrack-v0` (`odv_env.tracks`).
 """
 
 from .params import OuterLoopParams, SensorParams, SimConfig, VehicleParams, WheelControlParams

@@ -48,12 +48,11 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from gymnasium.envs.registration import register, registry
 
+from .envs import TRACK_ENV_ID  # noqa: F401  (registered there with the other ids; imported from here)
 from .scenarios import apply_shift
 from .splits import ShiftEvent, shift_event
 
-TRACK_ENV_ID = "ODV-ZPathILCTrack-v0"
 K_MAX = 60
 """The inner environment's iteration budget (the largest K a track episode may have)."""
 DIVERGED_RATIO = 5.0
@@ -264,7 +263,3 @@ def final_ratio(rho_curve: np.ndarray) -> float:
     value = float(rho_curve[-1])
     return value if math.isfinite(value) else DIVERGED_RATIO
 
-
-if TRACK_ENV_ID not in registry:
-    register(id=TRACK_ENV_ID, entry_point="odv_env.tracks:make_track_env",
-             vector_entry_point="odv_env.tracks:make_track_vector")

@@ -61,14 +61,16 @@ def test_check_env_passes_on_the_track_env_with_warnings_as_errors(kwargs):
         env.close()
 
 
-def test_every_registered_id_is_covered_and_makes_through_the_module_prefix():
+def test_every_registered_id_is_covered_and_makes_through_the_module_prefix_the_track_id_too():
     assert set(ENV_IDS) == {ZPATH, ILC} and all(i in gym.registry for i in ENV_IDS)
     assert type(gym.make(ZPATH).unwrapped) is odv_env.ZPathEnv
     assert type(gym.make(ILC).unwrapped) is odv_env.ZPathILCEnv
     code = ("import gymnasium as gym, numpy as np\n"
             "env = gym.make('odv_env:ODV-ZPath-v0'); env.reset(seed=0); env.step(np.zeros(3, np.float32))\n"
             "env = gym.make('odv_env:ODV-ZPathILC-v0', iterations=1); env.reset(seed=0)\n"
-            "print(env.step(env.action_space.sample())[3])\n")
+            "print(env.step(env.action_space.sample())[3])\n"
+            "import sys; assert 'odv_env.tracks' not in sys.modules\n"  # the track id too, by importing odv_env
+            "track = gym.make('ODV-ZPathILCTrack-v0', iterations=1); track.reset(seed=0)\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "True"  # K = 1: truncated after one update
