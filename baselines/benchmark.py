@@ -207,7 +207,9 @@ def run_benchmark(config: BenchmarkConfig, log: Any = None, out: Path | None = N
     # Every learned tuner is loaded first: a bad policy folder fails now, not after the rules have run.
     policies = load_learned_tuners(config, say) if learned is None else learned
     models = {name: [str(run) for run in runs] for name, runs in learned_models(config).items()}
-    say(f"benchmark: best constant by grid search on train ({config.best_constant_episodes} scenarios)")
+    searched_on = (f"custom ({config.env}), {config.best_constant_episodes} episodes" if factory is not None else
+                   f"train, {config.best_constant_episodes} scenarios")
+    say(f"benchmark: best constant by grid search on {searched_on}")
     best = best_constant(config.best_constant_episodes, seed=0, iterations=it, cache=config.best_constant_cache,
                          write_to=None if out is None else Path(out) / "best_constant.json", factory=factory,
                          workers=workers, show_progress=show_progress)

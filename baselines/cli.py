@@ -20,6 +20,7 @@ from typing import Any, Callable, Sequence
 from .cli_types import count_arg, model_count_arg, seed_arg
 from .io import check_writable, dumps, remove_stale_temp_files
 from .parallel import progress, ticker
+from .zoo import algorithm_names
 
 Handler = Callable[[argparse.Namespace], int]
 USER_ERRORS = (OSError, ValueError)
@@ -222,8 +223,9 @@ def cmd_convert(args: argparse.Namespace) -> int:
     from . import policy_io
 
     _warn_trust(args)
-    out = Path(args.out) if args.out else Path(args.run)
-    report = policy_io.convert_sb3_run(args.run, out, trust_pickle=args.trust_pickle, log=_log)
+    run = Path(args.run)
+    out = Path(args.out) if args.out else run if run.is_dir() else run.parent  # a model .zip: its folder
+    report = policy_io.convert_sb3_run(args.run, out, trust_pickle=args.trust_pickle, log=_log, algo=args.algo)
     _emit(args, report, f"converted {args.run} -> {out} ({report['algo']}; identical actions on "
                         f"{report['observations_checked']} observations)")
     return 0
@@ -271,8 +273,13 @@ ENV_HELP = ("another trial-to-trial environment instead of the vehicle's: a regi
             "ODV-ZPathILC-v0's keyword arguments (odv_env.wrappers.TrialToTrial does)")
 
 
+def _first_paragraph(text: str) -> str:
+    """The first paragraph of ``text`` (up to its first blank line) as one line."""
+    return " ".join(text.strip().split("\n\n", 1)[0].split())
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="odv-ilc", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="odv-ilc", description=_first_paragraph(__doc__))
     parser.add_argument("--debug", action="store_true", help="show the full traceback of an error")
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
@@ -374,9 +381,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("convert", help="convert a stable-baselines3 run (model.zip, vecnormalize.pkl) to the safe format")
     p.add_argument("run", help="run folder with model.zip, vecnormalize.pkl and config.json (or a model .zip)")
     p.add_argument("--out", default=None,
-                   help="folder for policy.json, policy.pt, vecnormalize.json (default: the run's)")
+                   help="folder for policy.json, policy.pt, vecnormalize.json (default: the run folder, or the "
+                        "model .zip's folder)")
     p.add_argument("--trust-pickle", action="store_true",
                    help="required: converting reads the pickles, which runs any code they hold")
+    p.add_argument("--algo", default=None, choices=algorithm_names(),
+                   help="the model's algorithm: needed when no config.json lies beside the model (a plain "
+                        "stable-baselines3 model.zip, then taken as trained on ODV-ZPathILC-v0 with its default "
+                        "kwargs); checked against config.json's when there is one")
     p.add_argument("--json", action="store_true")
     p.set_defaults(handler=cmd_convert)
 

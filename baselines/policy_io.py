@@ -343,9 +343,14 @@ def load_policy(folder: str | Path) -> LoadedPolicy:
 # ------------------------------------------------------------------------------ stable-baselines3 zips
 
 
-def load_sb3_run(path: str | Path, trust_pickle: bool = False) -> LoadedPolicy:
+def load_sb3_run(path: str | Path, trust_pickle: bool = False, algo: str | None = None) -> LoadedPolicy:
     """A run folder of stable-baselines3 files (model.zip, vecnormalize.pkl, config.json), or a
-    model .zip. Pickle-based: refused unless `trust_pickle`, and then loaded with a warning."""
+    model .zip. Pickle-based: refused unless `trust_pickle`, and then loaded with a warning.
+
+    The algorithm is the run's config.json's ``algo``; `algo` (the command line's ``--algo``) names it
+    for a model without a config.json (a plain stable-baselines3 model.zip), and must agree with the
+    config.json's where there is one. Without a config.json the policy counts as trained on
+    ``ODV-ZPathILC-v0`` with that env's default kwargs."""
     import pickle
 
     from .train import algorithms
@@ -359,10 +364,21 @@ def load_sb3_run(path: str | Path, trust_pickle: bool = False) -> LoadedPolicy:
     warnings.warn(f"loading {model_file} with pickle (--trust-pickle): any code in it runs now", stacklevel=2)
     config_file = folder / "config.json"
     config = read_json(config_file, "run config") if config_file.exists() else {}
-    algo = config.get("algo")
+    named = config.get("algo")
     algos = algorithms()
-    if algo not in algos:
-        raise PolicyFormatError(f"{config_file} does not name a known algorithm ({sorted(algos)}); got {algo!r}")
+    if algo is not None:
+        if algo not in algos:
+            raise PolicyFormatError(f"unknown algorithm {algo!r} (--algo; known: {sorted(algos)})")
+        if named is not None and named != algo:
+            raise PolicyFormatError(f"{config_file} names the algorithm {named!r}, but --algo says {algo!r}")
+    elif not config_file.exists():
+        raise PolicyFormatError(f"no {config_file.name} beside {model_file} to name its algorithm: pass --algo "
+                                f"(one of {sorted(algos)}; Python: algo=...)")
+    elif named not in algos:
+        raise PolicyFormatError(f"{config_file} does not name a known algorithm ({sorted(algos)}); got {named!r}"
+                                + ("; pass --algo to name it" if named is None else ""))
+    else:
+        algo = named
     try:
         model = algos[algo].load(model_file, device="cpu")
     except Exception as exc:
@@ -412,12 +428,13 @@ def probe_observations(loaded: LoadedPolicy, count: int = 64, seed: int = 0) -> 
 
 
 def convert_sb3_run(source: str | Path, target: str | Path, trust_pickle: bool = False,
-                    log: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """Convert a stable-baselines3 run folder to the safe format in `target` (may be `source`);
-    the converted policy must give exactly the original's actions on `probe_observations`, else
-    nothing is written. Returns what was checked."""
+                    log: Callable[[str], None] | None = None, algo: str | None = None) -> dict[str, Any]:
+    """Convert a stable-baselines3 run folder (or model .zip) to the safe format in `target` (may be
+    `source`); the converted policy must give exactly the original's actions on
+    `probe_observations`, else nothing is written. `algo`: as in `load_sb3_run`. Returns what was
+    checked."""
     say = log or (lambda message: None)
-    original = load_sb3_run(source, trust_pickle=trust_pickle)
+    original = load_sb3_run(source, trust_pickle=trust_pickle, algo=algo)
     target = Path(target)
     target.mkdir(parents=True, exist_ok=True)
     staging = target / f".convert-{original.algo}"

@@ -63,7 +63,13 @@ class LinearPlantPass(gym.Env):
 
 def make(**kwargs: Any) -> gym.Env:
     """The trial-to-trial environment over this plant: what ``--env docs/examples/linear_plant.py:make``
-    calls (keyword arguments go to ``TrialToTrial``; the phase advance suits this plant's lag)."""
+    calls (keyword arguments go to ``TrialToTrial``).
+
+    ``advance=5`` (samples, for this plant's lag) is only the default for actions that give no
+    advance of their own (``learn_advance=False``). The rule tuners (``--tuner paper`` etc.) run with
+    ``learn_advance=True`` and carry the paper's 40 samples in their own settings, so
+    ``odv-ilc evaluate --env docs/examples/linear_plant.py:make --tuner paper`` reports
+    ``"advance": [40, 40]``."""
     from odv_env.wrappers import TrialToTrial
 
     return TrialToTrial(LinearPlantPass(), **{"advance": 5, **kwargs})

@@ -1,0 +1,78 @@
+"""`odv-ilc --help`'s description is a whole sentence, and `odv-ilc convert` takes a plain
+stable-baselines3 model.zip (no config.json beside it) with `--algo`."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from baselines import cli
+
+
+def test_the_help_description_is_the_docstrings_first_paragraph_in_one_line(capsys):
+    parser = cli.build_parser()
+    description = parser.description
+    assert "\n" not in description and description.endswith(".")
+    assert description.startswith("The `odv-ilc` command line") and "loads numpy" in description
+    with pytest.raises(SystemExit):
+        cli.main(["--help"])
+    assert "loads numpy" in " ".join(capsys.readouterr().out.split())
+
+
+def _plain_sb3_model(folder: Path) -> Path:
+    """A stable-baselines3 PPO model.zip alone, as stable-baselines3 itself saves one (untrained: the
+    conversion checks actions, not skill)."""
+    pytest.importorskip("stable_baselines3")
+    import gymnasium as gym
+    from stable_baselines3 import PPO
+
+    import odv_env  # noqa: F401  (registers the ids)
+
+    env = gym.make("ODV-ZPathILC-v0", split="train")
+    model = PPO("MlpPolicy", env, n_steps=32, batch_size=32, n_epochs=1, seed=0, verbose=0,
+                policy_kwargs={"net_arch": [8, 8]})
+    folder.mkdir(parents=True)
+    model.save(folder / "model.zip")
+    env.close()
+    return folder / "model.zip"
+
+
+def test_convert_takes_a_plain_model_zip_with_algo(tmp_path, capsys):
+    from baselines import policy_io
+
+    model = _plain_sb3_model(tmp_path / "plain")
+    # no config.json: the algorithm is unknown, and the error says how to name it
+    assert cli.main(["convert", str(model), "--trust-pickle", "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert "--algo" in err and "config.json" in err and "Traceback" not in err
+    assert not (tmp_path / "x" / "policy.json").exists()
+
+    out = tmp_path / "safe"
+    assert cli.main(["convert", str(model), "--trust-pickle", "--algo", "ppo", "--out", str(out), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["algo"] == "ppo" and report["identical_actions"] is True
+    converted = policy_io.load_policy(out)
+    with pytest.warns(UserWarning, match="with pickle"):
+        original = policy_io.load_sb3_run(model, trust_pickle=True, algo="ppo")
+    observations = policy_io.probe_observations(original, count=16)
+    assert np.array_equal(policy_io.act(original, observations), policy_io.act(converted, observations))
+    assert converted.env_id == "ODV-ZPathILC-v0" and converted.env_kwargs == {}
+
+    # without --out, a model .zip converts into its own folder
+    assert cli.main(["convert", str(model), "--trust-pickle", "--algo", "ppo"]) == 0
+    capsys.readouterr()
+    assert (model.parent / "policy.json").is_file()
+
+
+def test_convert_checks_algo_against_the_runs_config_json(tmp_path, capsys):
+    model = _plain_sb3_model(tmp_path / "run")
+    (model.parent / "config.json").write_text(json.dumps({"algo": "ppo", "env_id": "ODV-ZPathILC-v0"}))
+    assert cli.main(["convert", str(model.parent), "--trust-pickle", "--algo", "sac"]) == 2
+    err = capsys.readouterr().err
+    assert "'ppo'" in err and "--algo says 'sac'" in err and not (model.parent / "policy.json").exists()
+    with pytest.raises(SystemExit):  # a name no algorithm has: argparse's choices refuse it
+        cli.main(["convert", str(model.parent), "--trust-pickle", "--algo", "nope"])
+    assert "invalid choice" in capsys.readouterr().err
