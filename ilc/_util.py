@@ -159,3 +159,13 @@ def check_int(value: Any, name: str, *, low: float = 0, high: float = INF) -> in
     if np.ndim(value) != 0:
         raise ValueError(f"{name} must be a single integer, got {value!r}")
     return int(check_real(value, name, low=low, high=high, integer=True).item())
+
+
+def complex_at(values: ArrayLike, omega: np.ndarray, name: str) -> np.ndarray:
+    """``values`` as complex numbers broadcastable to ``omega``'s shape, or a ValueError naming them."""
+    arr = np.asarray(values, dtype=complex)
+    try:
+        np.broadcast_shapes(arr.shape, omega.shape)
+    except ValueError:
+        raise ValueError(f"{name} has shape {arr.shape}, which does not match omega's {omega.shape}") from None
+    return arr

@@ -31,7 +31,7 @@ import scipy.optimize
 import scipy.signal
 from numpy.typing import ArrayLike
 
-from ._util import as_columns, check_choice, check_dt, check_int, check_real
+from ._util import as_columns, check_choice, check_dt, check_int, check_real, complex_at
 from .filters import H
 
 __all__ = [
@@ -76,24 +76,14 @@ def convergence_rate(
     """
     om = np.asarray(omega, dtype=float)
     gamma = float(check_real(gamma, "gamma"))
-    g = _at_omega(G_c(om) if callable(G_c) else G_c, om, "G_c")
+    g = complex_at(G_c(om) if callable(G_c) else G_c, om, "G_c")
     if response is None:
         L = H(om, t_l)
     else:  # complex, so that a non-symmetric filter's phase counts (a symmetric one's is real)
-        L = _at_omega(response(om) if callable(response) else response, om, "response")
+        L = complex_at(response(om) if callable(response) else response, om, "response")
     if advance:
         L = L * np.exp(1j * om * check_int(advance, "advance", low=-np.inf) * check_dt(dt))
     return np.abs(1.0 - gamma * L * g)
-
-
-def _at_omega(values: ArrayLike, omega: np.ndarray, name: str) -> np.ndarray:
-    """``values`` as complex numbers broadcastable to ``omega``'s shape, or a ValueError naming them."""
-    arr = np.asarray(values, dtype=complex)
-    try:
-        np.broadcast_shapes(arr.shape, omega.shape)
-    except ValueError:
-        raise ValueError(f"{name} has shape {arr.shape}, which does not match omega's {omega.shape}") from None
-    return arr
 
 
 def lsi2_bandwidth_root(passes: int = 1) -> float:
