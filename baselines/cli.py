@@ -220,12 +220,12 @@ def cmd_tune_rules(args: argparse.Namespace) -> int:
 
 
 def cmd_convert(args: argparse.Namespace) -> int:
-    from . import policy_io
+    from . import sb3_runs
 
     _warn_trust(args)
     run = Path(args.run)
     out = Path(args.out) if args.out else run if run.is_dir() else run.parent  # a model .zip: its folder
-    report = policy_io.convert_sb3_run(args.run, out, trust_pickle=args.trust_pickle, log=_log, algo=args.algo)
+    report = sb3_runs.convert_sb3_run(args.run, out, trust_pickle=args.trust_pickle, log=_log, algo=args.algo)
     _emit(args, report, f"converted {args.run} -> {out} ({report['algo']}; identical actions on "
                         f"{report['observations_checked']} observations)")
     return 0

@@ -103,7 +103,7 @@ class PolicyTuner:
         Sets torch's intra-op threads to one for the whole process (``pin_torch_threads``), and
         leaves them so: with more, a policy's sums reduce in a thread-dependent order, and its
         actions would change in the last digits from run to run."""
-        from . import policy_io
+        from . import policy_io, sb3_runs
         from .threads import pin_torch_threads
 
         # Policies run from several evaluation threads at once: one intra-op thread each (see threads).
@@ -114,7 +114,7 @@ class PolicyTuner:
         if path.is_dir() and policy_io.is_policy_folder(path):
             loaded = policy_io.load_policy(path)
         elif path.is_dir() and policy_io.is_sb3_folder(path) or path.is_file() and path.suffix == ".zip":
-            loaded = policy_io.load_sb3_run(path, trust_pickle=trust_pickle)
+            loaded = sb3_runs.load_sb3_run(path, trust_pickle=trust_pickle)
         elif path.is_dir():
             raise FileNotFoundError(2, f"no trained policy in {path} (expected {policy_io.POLICY_JSON} and "
                                        f"{policy_io.POLICY_WEIGHTS}, as `odv-ilc train` writes them)", str(path))

@@ -41,7 +41,7 @@ def _plain_sb3_model(folder: Path) -> Path:
 
 
 def test_convert_takes_a_plain_model_zip_with_algo(tmp_path, capsys):
-    from baselines import policy_io
+    from baselines import policy_io, sb3_runs
 
     model = _plain_sb3_model(tmp_path / "plain")
     # no config.json: the algorithm is unknown, and the error says how to name it
@@ -56,9 +56,9 @@ def test_convert_takes_a_plain_model_zip_with_algo(tmp_path, capsys):
     assert report["algo"] == "ppo" and report["identical_actions"] is True
     converted = policy_io.load_policy(out)
     with pytest.warns(UserWarning, match="with pickle"):
-        original = policy_io.load_sb3_run(model, trust_pickle=True, algo="ppo")
-    observations = policy_io.probe_observations(original, count=16)
-    assert np.array_equal(policy_io.act(original, observations), policy_io.act(converted, observations))
+        original = sb3_runs.load_sb3_run(model, trust_pickle=True, algo="ppo")
+    observations = sb3_runs.probe_observations(original, count=16)
+    assert np.array_equal(sb3_runs.act(original, observations), sb3_runs.act(converted, observations))
     assert converted.env_id == "ODV-ZPathILC-v0" and converted.env_kwargs == {}
 
     # without --out, a model .zip converts into its own folder

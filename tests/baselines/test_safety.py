@@ -19,7 +19,7 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from baselines import benchmark, cli, policy_io, tuners  # noqa: E402
+from baselines import benchmark, cli, policy_io, sb3_runs, tuners  # noqa: E402
 
 SHIPPED = benchmark.POLICIES_DIR
 
@@ -166,10 +166,10 @@ def test_a_trusted_sb3_run_converts_to_the_safe_format_with_identical_actions(tm
     assert json.loads(captured.out)["identical_actions"] is True and "warning: --trust-pickle" in captured.err
     assert sorted(p.name for p in out.iterdir()) == ["policy.json", "policy.pt", "vecnormalize.json"]
     with pytest.warns(UserWarning, match="with pickle"):
-        original = policy_io.load_sb3_run(run, trust_pickle=True)
+        original = sb3_runs.load_sb3_run(run, trust_pickle=True)
     converted = policy_io.load_policy(out)
-    observations = policy_io.probe_observations(original, count=200, seed=7)
-    assert np.array_equal(policy_io.act(original, observations), policy_io.act(converted, observations))
+    observations = sb3_runs.probe_observations(original, count=200, seed=7)
+    assert np.array_equal(sb3_runs.act(original, observations), sb3_runs.act(converted, observations))
     assert converted.env_kwargs == {"gamma_range": [0.0, 2 ** 0.5], "t_l_range": [0.1, 1.0]}
 
 
@@ -197,7 +197,7 @@ def test_vecnormalize_statistics_round_trip_exactly_through_json(tmp_path):
                                         loaded.policy.action_space)
     assert np.array_equal(again.obs_rms.mean, loaded.normalizer.obs_rms.mean)
     assert np.array_equal(again.obs_rms.var, loaded.normalizer.obs_rms.var)
-    obs = policy_io.probe_observations(loaded, count=16)
+    obs = sb3_runs.probe_observations(loaded, count=16)
     assert np.array_equal(again.normalize_obs(obs), loaded.normalizer.normalize_obs(obs))
     buffer = io.StringIO(json.dumps(state))
     assert json.load(buffer)["clip_obs"] == 10.0
