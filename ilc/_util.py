@@ -163,9 +163,13 @@ def check_int(value: Any, name: str, *, low: float = 0, high: float = INF) -> in
 
 def complex_at(values: ArrayLike, omega: np.ndarray, name: str) -> np.ndarray:
     """``values`` as complex numbers broadcastable to ``omega``'s shape, or a ValueError naming them."""
-    arr = np.asarray(values, dtype=complex)
+    try:
+        arr = np.asarray(values, dtype=complex)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be numbers (complex or real) at omega, got {values!r}") from None
     try:
         np.broadcast_shapes(arr.shape, omega.shape)
     except ValueError:
-        raise ValueError(f"{name} has shape {arr.shape}, which does not match omega's {omega.shape}") from None
+        hint = " (one column per axis: pass omega[:, None])" if arr.ndim == 2 and omega.ndim == 1 else ""
+        raise ValueError(f"{name} has shape {arr.shape}, which does not match omega's {omega.shape}{hint}") from None
     return arr

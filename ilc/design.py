@@ -58,7 +58,7 @@ give 0.79, 2.0 would give 0.92 but leave twice the bandwidth in the memory."""
 
 def convergence_rate(
     omega: ArrayLike,
-    gamma: float,
+    gamma: float | ArrayLike,
     t_l: float,
     G_c: ArrayLike | Callable[[np.ndarray], ArrayLike],
     *,
@@ -72,10 +72,13 @@ def convergence_rate(
     (samples) multiplies L by e^{jω·advance·dt}, the phase lead of the non-causal shift of Sec. 4.
     ``response`` replaces H(ω, T_L) by another learning-filter response (an array at ``omega`` or a
     callable), e.g. the exact discrete ``lsi2_response(ω, M, dt)`` or ``H**2`` for two passes; a
-    complex one (``ilc.frequency_response`` of a non-symmetric kernel) keeps its phase.
+    complex one (``ilc.frequency_response`` of a non-symmetric kernel) keeps its phase. ``gamma``
+    is one value or one per axis, the last axis: then pass ``omega[:, None]`` and a G_c of
+    ``(n_freq, n_axes)``, as ``estimate_G_c`` gives it.
     """
     om = np.asarray(omega, dtype=float)
-    gamma = float(check_real(gamma, "gamma"))
+    gamma_arr = check_real(gamma, "gamma")
+    gamma = gamma_arr.item() if gamma_arr.ndim == 0 else complex_at(gamma_arr, om, "gamma").real
     g = complex_at(G_c(om) if callable(G_c) else G_c, om, "G_c")
     if response is None:
         L = H(om, t_l)

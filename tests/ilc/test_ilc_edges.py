@@ -46,6 +46,21 @@ def test_convergence_rate_keeps_a_complex_responses_phase() -> None:
         ilc.convergence_rate(omega, 0.5, 0.1, np.ones(3))
 
 
+def test_convergence_rate_takes_one_gamma_per_axis() -> None:
+    omega = np.linspace(0.1, 10.0, 50)
+    g_c = np.stack([k / (1.0 + 1j * omega) for k in (1.0, 2.0, 3.0)], axis=1)  # (n_freq, n_axes), as estimated
+    gammas = np.array([0.5, 0.6, 0.7])
+    got = ilc.convergence_rate(omega[:, None], gammas, 0.2, g_c)
+    for k, gamma in enumerate(gammas):  # each column as the scalar call gives it
+        np.testing.assert_array_equal(got[:, k], ilc.convergence_rate(omega, gamma, 0.2, g_c[:, k]))
+    with pytest.raises(ValueError, match=r"pass omega\[:, None\]"):
+        ilc.convergence_rate(omega, 0.5, 0.2, g_c)
+    with pytest.raises(ValueError, match=r"gamma has shape \(3,\)"):
+        ilc.convergence_rate(omega, gammas, 0.2, g_c[:, 0])
+    with pytest.raises(ValueError, match="G_c must be numbers"):
+        ilc.convergence_rate(omega, 0.5, 0.2, "abc")
+
+
 @pytest.mark.parametrize("law", [ilc.LSI2(0.5, 0.1), ilc.PType(0.5), ilc.LSI2(0.5, 0.1, edge="renormalise")])
 def test_laws_refuse_a_non_finite_signal_and_name_the_sample(law: ilc.Law) -> None:
     u_fb = np.zeros((300, 2))
