@@ -6,7 +6,8 @@
 # documentation build (mkdocs --strict) and the tests. The full protocol's benchmark
 # (docs/benchmark/) is `odv-ilc benchmark --out docs/benchmark`.
 # Either one creates the virtual environment (.venv, or $VENV) and installs the project into it
-# the first time (torch's CPU wheel first, so that pip does not pick a multi-GB CUDA build).
+# the first time (torch==2.13.0 first: the CPU wheel where pip is configured for one, as on the
+# project's machines; elsewhere set PIP_EXTRA_INDEX_URL=https://download.pytorch.org/whl/cpu, README).
 set -euo pipefail
 cd "$(dirname "$0")"
 VENV="${VENV:-.venv}"

@@ -1,5 +1,8 @@
-"""The `odv-ilc` command line (also `python -m baselines`; both start in `baselines.entry`, which
-pins BLAS/OpenMP to one thread before this module loads numpy).
+"""The `odv-ilc` command line: reproduce the paper's LSI² results on the omni-directional vehicle,
+tune the rule-based ILC schedules, train, evaluate and benchmark learned tuners of γ and T_L.
+
+Also `python -m baselines`; both start in `baselines.entry`, which pins BLAS/OpenMP to one thread
+before this module loads numpy.
 
 Subcommands print a human summary, or with `--json` one JSON document on stdout (strict JSON:
 NaN and infinities are null); progress and logs go to stderr. Files are written atomically under
@@ -286,8 +289,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="show the full traceback of an error")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    def add(name: str, **kwargs: Any) -> argparse.ArgumentParser:
-        return sub.add_parser(name, parents=[common], **kwargs)
+    def add(name: str, **kwargs: Any) -> argparse.ArgumentParser:  # `odv-ilc NAME --help` opens with its help
+        return sub.add_parser(name, parents=[common], description=kwargs.get("help"), **kwargs)
 
     p = add("reproduce", help="the paper's Table 1 and figures on the default vehicle")
     p.add_argument("--seed", type=seed_arg, default=0, help="sensor-noise seed (pass i uses (seed, i))")

@@ -47,11 +47,12 @@ def load_sb3_run(path: str | Path, trust_pickle: bool = False, algo: str | None 
         if named is not None and named != algo:
             raise PolicyFormatError(f"{config_file} names the algorithm {named!r}, but --algo says {algo!r}")
     elif not config_file.exists():
-        raise PolicyFormatError(f"no {config_file.name} beside {model_file} to name its algorithm: pass --algo "
-                                f"(one of {sorted(algos)}; Python: algo=...)")
+        raise PolicyFormatError(f"no {config_file.name} beside {model_file} to name its algorithm: convert it "
+                                f"once with `odv-ilc convert {model_file} --algo ALGO --trust-pickle` (ALGO one of "
+                                f"{sorted(algos)}; Python: algo=...) and use the converted folder")
     elif named not in algos:
         raise PolicyFormatError(f"{config_file} does not name a known algorithm ({sorted(algos)}); got {named!r}"
-                                + ("; pass --algo to name it" if named is None else ""))
+                                + ("; name it with `odv-ilc convert --algo`" if named is None else ""))
     else:
         algo = named
     try:
@@ -86,8 +87,7 @@ def probe_observations(loaded: LoadedPolicy, count: int = 64, seed: int = 0) -> 
     and of train scenarios, then samples from the whole observation space."""
     import gymnasium as gym
 
-    import odv_env  # noqa: F401  (registers the ids)
-    import odv_env.tracks  # noqa: F401  (and the track env's, benchmark v2)
+    import odv_env  # noqa: F401  (registers the ids, the track env's too)
 
     rows = []
     for split, scenario in (("paper", None), ("train", 0), ("train", 1)):

@@ -138,7 +138,7 @@ def make_vec_env(env_id: str, n_envs: int, seed: int, env_kwargs: dict[str, Any]
 
     import odv_env
     from odv_env.envs.vector import VECTOR_KWARGS
-    from odv_env.tracks import TRACK_ENV_ID  # registers the track id, for every kind below
+    from odv_env.envs import TRACK_ENV_ID  # registered by `import odv_env`, for every kind below
 
     name = registered_id(env_id)
     if name != env_id:  # Gymnasium's "module:id": import the module, then look the id up

@@ -43,7 +43,7 @@ def child(tree: str, algo: str, vec_env: str, steps: int) -> dict[str, float]:
 
     from baselines import train
 
-    if not str(Path(train.__file__).resolve()).startswith(str(Path(tree).resolve())):
+    if not Path(train.__file__).resolve().is_relative_to(Path(tree).resolve()):
         raise RuntimeError(f"imported {train.__file__}, not the tree {tree}")
     callback = clock()
     with tempfile.TemporaryDirectory() as out:
@@ -71,12 +71,14 @@ def median(values: list[float]) -> float:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n", 1)[0].split()))
     parser.add_argument("--reference", type=Path, required=True, help="the reference source tree (a git worktree)")
-    parser.add_argument("--repeats", type=int, default=2)
-    parser.add_argument("--train-steps", type=int, default=2048)
+    parser.add_argument("--repeats", type=int, default=2, help="runs of each kind (>= 1)")
+    parser.add_argument("--train-steps", type=int, default=2048, help="steps a run (> 2 x SAC's learning_starts)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
+    if args.repeats < 1 or args.train_steps < 1024:
+        parser.error(f"--repeats must be >= 1 and --train-steps >= 1024, got {args.repeats} and {args.train_steps}")
     if not (args.reference / "baselines" / "train.py").is_file():
         parser.error(f"--reference {args.reference}: no baselines/train.py there (make it with git worktree add)")
     trees = {kind: args.reference if kind.startswith("reference") else THIS_TREE for kind in KINDS}
@@ -90,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
             run(tree, "ppo", vec_env, 512)
     for algo in ALGOS:
         runs: dict[str, list[dict[str, float]]] = {kind: [] for kind in KINDS}
-        for r in range(max(1, args.repeats)):  # in turns: the host's drift hits every kind alike
+        for r in range(args.repeats):  # in turns: the host's drift hits every kind alike
             for kind in list(KINDS) if r % 2 == 0 else list(KINDS)[::-1]:
                 runs[kind].append(run(trees[kind], algo, KINDS[kind], args.train_steps))
         steady = {kind: [one["steady"] for one in values] for kind, values in runs.items()}

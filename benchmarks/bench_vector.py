@@ -208,17 +208,17 @@ def interleaved(meters: dict[str, Meter], seconds: float, rounds: int) -> dict[s
     reversed order every other round, so a change in the machine's speed during the run hits them
     all alike; per meter the median rate and the median of its per-round ratios to the meter named
     "single". The meters are closed at the end."""
-    rates: dict[str, list[float]] = {name: [] for name in meters}
+    per_round: dict[str, list[float]] = {name: [] for name in meters}
     names = list(meters)
     for r in range(rounds + 1):
         for name in names if r % 2 else names[::-1]:  # ABBA: a steady drift within a round cancels over two
             rate = meters[name].window(seconds / 4 if r == 0 else seconds)
             if r:
-                rates[name].append(rate)
+                per_round[name].append(rate)
     for meter in meters.values():
         meter.close()
     return {name: {"steps_per_s": float(np.median(v)),
-                   "x_single": float(np.median(np.divide(v, rates["single"])))} for name, v in rates.items()}
+                   "x_single": float(np.median(np.divide(v, per_round["single"])))} for name, v in per_round.items()}
 
 
 GOAL_X_SUBPROC = 1.5
@@ -329,12 +329,12 @@ def main(argv: list[str] | None = None) -> int:
             report["train"][run] = {"collecting_share": {kind: float(np.median(v)) for kind, v in runs["collecting"].items()}}
             for part, label in (("steady", "steady (first step past any warm-up to the end of learning)"),
                                 ("whole", "whole run (with the first reset and closing the envs)")):
-                rates = {kind: float(np.median(v)) for kind, v in runs[part].items()}
+                medians = {kind: float(np.median(v)) for kind, v in runs[part].items()}
                 ratios = {f"batched_x_{kind}": float(np.median(np.divide(runs[part]["batched"], runs[part][kind])))
                           for kind in ("subproc", "dummy")}
-                report["train"][run][part] = {**rates, **ratios}
-                say(f"{run} training steps/s, {label}: batched {rates['batched']:.1f}, subproc {rates['subproc']:.1f} "
-                    f"({ratios['batched_x_subproc']:.2f} x), dummy {rates['dummy']:.1f} "
+                report["train"][run][part] = {**medians, **ratios}
+                say(f"{run} training steps/s, {label}: batched {medians['batched']:.1f}, subproc {medians['subproc']:.1f} "
+                    f"({ratios['batched_x_subproc']:.2f} x), dummy {medians['dummy']:.1f} "
                     f"({ratios['batched_x_dummy']:.2f} x)")
             share = report["train"][run]["collecting_share"]
             line = (f"{run} share of the steady time collecting rollouts (policy and env steps; the rest is learning): "

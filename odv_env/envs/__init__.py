@@ -11,8 +11,8 @@ what subprocess vector environments need. ``gymnasium.make_vec(ID, num_envs=N)``
 ``"vector_entry_point"``, the default for both ids) gives the native vector environments of
 :mod:`odv_env.envs.vector`: all cores, the same numbers as N single ones (``ODV-ZPathILC-v0`` with
 ``workers=W``: in W shards, W - 1 of them in worker processes, :mod:`odv_env.envs.sharded`).
-Neither id has a TimeLimit: both end their episodes themselves (see each module's docstring).
-``ODV-ZPathILCTrack-v0`` (``TRACK_ENV_ID``, :mod:`odv_env.tracks`) is registered with them.
+``ODV-ZPathILCTrack-v0`` (``TRACK_ENV_ID``, :mod:`odv_env.tracks`) is registered with them. None of the three
+has a TimeLimit: each ends its episodes itself (see each module's docstring).
 """
 
 from __future__ import annotations

@@ -16,10 +16,21 @@ def test_the_help_description_is_the_docstrings_first_paragraph_in_one_line(caps
     parser = cli.build_parser()
     description = parser.description
     assert "\n" not in description and description.endswith(".")
-    assert description.startswith("The `odv-ilc` command line") and "loads numpy" in description
+    assert description.startswith("The `odv-ilc` command line: reproduce the paper") and "numpy" not in description
     with pytest.raises(SystemExit):
         cli.main(["--help"])
-    assert "loads numpy" in " ".join(capsys.readouterr().out.split())
+    assert "benchmark learned tuners" in " ".join(capsys.readouterr().out.split())
+
+
+def test_every_subcommands_help_opens_with_what_it_is_for(capsys):
+    subcommands = next(a for a in cli.build_parser()._actions if a.dest == "command")
+    assert len(subcommands.choices) == 8
+    for name, parser in subcommands.choices.items():
+        helps = {c.dest: c.help for c in subcommands._choices_actions}
+        assert parser.description == helps[name] and parser.description, name
+    with pytest.raises(SystemExit):
+        cli.main(["convert", "--help"])
+    assert "convert a stable-baselines3 run" in " ".join(capsys.readouterr().out.split())
 
 
 def _plain_sb3_model(folder: Path) -> Path:
@@ -60,6 +71,11 @@ def test_convert_takes_a_plain_model_zip_with_algo(tmp_path, capsys):
     observations = sb3_runs.probe_observations(original, count=16)
     assert np.array_equal(sb3_runs.act(original, observations), sb3_runs.act(converted, observations))
     assert converted.env_id == "ODV-ZPathILC-v0" and converted.env_kwargs == {}
+
+    # evaluate has no --algo: its error points to convert, a command that takes one
+    assert cli.main(["evaluate", "--tuner", str(model), "--trust-pickle", "--episodes", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "odv-ilc convert" in err and "--algo ALGO" in err and "Traceback" not in err
 
     # without --out, a model .zip converts into its own folder
     assert cli.main(["convert", str(model), "--trust-pickle", "--algo", "ppo"]) == 0

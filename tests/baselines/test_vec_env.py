@@ -152,7 +152,7 @@ def test_subproc_workers_are_pinned_but_this_process_keeps_its_environment(monke
 
 
 def test_the_track_env_trains_batched_by_default_in_a_fresh_process(tmp_path):
-    # nothing imported odv_env.tracks (which registers the id) before make_vec_env looks the id up
+    # nothing imports odv_env.tracks before make_vec_env looks the id up: `import odv_env` registers it
     import subprocess
     import sys
 
