@@ -71,7 +71,7 @@ def median(values: list[float]) -> float:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n", 1)[0].split()))
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n", 1)[0])  # argparse reflows it
     parser.add_argument("--reference", type=Path, required=True, help="the reference source tree (a git worktree)")
     parser.add_argument("--repeats", type=int, default=2, help="runs of each kind (>= 1)")
     parser.add_argument("--train-steps", type=int, default=2048, help="steps a run (> 2 x SAC's learning_starts)")

@@ -25,8 +25,8 @@ def test_the_help_description_is_the_docstrings_first_paragraph_in_one_line(caps
 def test_every_subcommands_help_opens_with_what_it_is_for(capsys):
     subcommands = next(a for a in cli.build_parser()._actions if a.dest == "command")
     assert len(subcommands.choices) == 8
+    helps = {c.dest: c.help for c in subcommands._choices_actions}
     for name, parser in subcommands.choices.items():
-        helps = {c.dest: c.help for c in subcommands._choices_actions}
         assert parser.description == helps[name] and parser.description, name
     with pytest.raises(SystemExit):
         cli.main(["convert", "--help"])
